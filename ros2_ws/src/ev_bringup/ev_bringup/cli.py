@@ -19,6 +19,9 @@ VERBS = {
     'reproduce': 'ev_bringup.verbs.reproduce',
     'run': 'ev_bringup.verbs.run',
     'node': 'ev_bringup.verbs.node',
+    'topics': 'ev_bringup.verbs.topics',
+    'echo': 'ev_bringup.verbs.echo',
+    'monitor': 'ev_bringup.verbs.monitor',
 }
 
 
