@@ -22,7 +22,8 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'ev = ev_bringup.cli:main'
+            'ev = ev_bringup.cli:main',
+            'bag_recorder = ev_bringup.recorder:main',
         ],
     },
 )

@@ -22,6 +22,7 @@ VERBS = {
     'topics': 'ev_bringup.verbs.topics',
     'echo': 'ev_bringup.verbs.echo',
     'monitor': 'ev_bringup.verbs.monitor',
+    'bag': 'ev_bringup.verbs.bag',
 }
 
 

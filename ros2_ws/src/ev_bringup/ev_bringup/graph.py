@@ -35,7 +35,42 @@ NODE_CLASSES = {
     ('ev_motor_sim', 'motor_sim'): ('ev_motor_sim.motor_sim_node', 'MotorSimNode'),
     ('ev_motor_sim', 'vehicle_sim'): ('ev_motor_sim.vehicle_sim_node', 'VehicleSimNode'),
     ('ev_motor_sim', 'loss_accountant'): ('ev_motor_sim.loss_accountant_node', 'LossAccountantNode'),
+    ('ev_bringup', 'bag_recorder'): ('ev_bringup.recorder', 'BagRecorder'),
 }
+
+
+class Interrupted(Exception):
+    """The run was stopped by SIGINT or SIGTERM (the graph and any bag were closed)."""
+
+    def __init__(self, signum: int, sim_time_s: float | None):
+        self.signum, self.sim_time_s = signum, sim_time_s
+        name = signal.Signals(signum).name
+        at = f'{sim_time_s:.1f} s' if sim_time_s is not None else 'unknown'
+        super().__init__(f'interrupted by {name} at sim time {at}')
+
+
+class SignalFlag:
+    """SIGINT and SIGTERM set a flag instead of killing the process (so the graph and the bag are
+    closed in order); the previous handlers come back on exit. Main thread only (else a no-op)."""
+
+    def __init__(self):
+        self.signum = None
+        self.old = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.old[sig] = signal.signal(sig, self._set)
+        return self
+
+    def _set(self, signum, frame):
+        if self.signum is None:
+            self.signum = signum
+
+    def __exit__(self, *exc):
+        for sig, h in self.old.items():
+            signal.signal(sig, h)
+        return False
 
 
 @dataclass
@@ -55,6 +90,9 @@ class GraphOptions:
     timeseries_csv: str = ''
     stats_json: str = ''
     time_constant_s: float = 0.01
+    record_dir: str = ''                          # record a rosbag2 bag here ('' = no recording)
+    record_storage: str = 'mcap'                  # mcap or sqlite3
+    record_topics: list = field(default_factory=list)   # relative graph topics ([] = all)
     extra: dict = field(default_factory=dict)     # node name -> extra parameters
 
 
@@ -78,6 +116,15 @@ def graph_spec(o: GraphOptions) -> list[NodeSpec]:
     specs.append(NodeSpec('ev_motor_sim', 'loss_accountant', 'loss_accountant', {
         'summary_json': o.summary_json, 'timeseries_csv': o.timeseries_csv,
         'cycle': o.cycle, 'strategy': o.strategy, 'front': o.front, 'rear': o.rear}))
+    if o.record_dir:
+        from .recorder import STEP_TOPICS, check_topics, default_topics
+        topics = check_topics(o.record_topics or default_topics())
+        # the player waits for the recorder's step subscriptions too: no step is lost in the bag
+        extra = [t for t in topics if t in STEP_TOPICS]
+        if extra:
+            specs[0].params['extra_subscribers'] = extra
+        specs.append(NodeSpec('ev_bringup', 'bag_recorder', 'bag_recorder', {
+            'bag_dir': o.record_dir, 'storage': o.record_storage, 'topics': topics}))
     for s in specs:
         s.params.update(o.extra.get(s.name, {}))
     return specs
@@ -90,6 +137,8 @@ def ros_args(spec: NodeSpec, namespace: str) -> list[str]:
     for k, v in spec.params.items():
         if isinstance(v, bool):
             v = 'true' if v else 'false'
+        elif isinstance(v, (list, tuple)):
+            v = json.dumps(list(v))          # a YAML flow sequence
         elif isinstance(v, str):
             v = json.dumps(v) if (v == '' or v.lower() in ('true', 'false') or _numeric(v)) else v
         args += ['-p', f'{k}:={v}']
@@ -125,52 +174,77 @@ class Progress:
 
 
 def run_composed(o: GraphOptions, progress: bool = True, timeout_s: float | None = None) -> dict:
-    """All nodes in this process on one EventsExecutor. Returns the final summary (+ 'player')."""
+    """All nodes in this process on one EventsExecutor. Returns the final summary (+ 'player', and
+    'bag' when recording). SIGINT/SIGTERM (main thread): the graph and the bag are closed and
+    Interrupted is raised (within about one 0.25 s spin slice)."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter
+    from rclpy.task import Future
+
+    from ev_msgs_py.node_main import spin_until
 
     ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    nodes = []
+    rclpy.init(context=ctx)      # a non-default context: rclpy installs no signal handlers
+    nodes = {}
     ex = EventsExecutor(context=ctx)
-    try:
-        ns = o.namespace if not o.namespace or o.namespace.startswith('/') else '/' + o.namespace
-        for spec in graph_spec(o):
-            overrides = [Parameter(k, value=v) for k, v in spec.params.items()]
-            node = spec.factory(node_name=spec.name, namespace=ns or None, context=ctx,
-                                parameter_overrides=overrides)
-            nodes.append(node)
-            ex.add_node(node)
-        player, acc = nodes[0], nodes[-1]
-        bar = Progress(progress)
-        stop = threading.Event()
+    with SignalFlag() as flag:
+        try:
+            ns = o.namespace if not o.namespace or o.namespace.startswith('/') else '/' + o.namespace
+            for spec in graph_spec(o):
+                if flag.signum:
+                    raise Interrupted(flag.signum, None)
+                overrides = [Parameter(k, value=v) for k, v in spec.params.items()]
+                node = spec.factory(node_name=spec.name, namespace=ns or None, context=ctx,
+                                    parameter_overrides=overrides)
+                nodes[spec.name] = node
+                ex.add_node(node)
+            player, acc, rec = nodes['cycle_player'], nodes['loss_accountant'], nodes.get('bag_recorder')
+            waits = [acc.done_future] + ([rec.done_future] if rec else [])
+            all_done = Future()
 
-        def show():
-            while not stop.wait(0.5):
-                bar.show(*player.progress())
-        t = threading.Thread(target=show, daemon=True)
-        t.start()
-        from ev_msgs_py.node_main import spin_until
-        spin_until(ex, acc.done_future, ctx, timeout_s)
-        stop.set()
-        if not acc.done_future.done():
-            raise TimeoutError(f'the graph did not finish within {timeout_s} s '
-                               f'(sim time {player.progress()[0]:.1f} s)')
-        bar.show(*player.progress(), force=True)
-        bar.done()
-        summary = dict(acc.done_future.result())
-        summary['player'] = getattr(player, 'stats', {})
-        return summary
-    finally:
-        for n in nodes:
-            close = getattr(n, 'close', None)
-            if close:
-                close()
-            ex.remove_node(n)
-            n.destroy_node()
-        ex.shutdown()
-        rclpy.shutdown(context=ctx)
+            def check(_=None):
+                if all(f.done() for f in waits) and not all_done.done():
+                    all_done.set_result(True)
+            for f in waits:
+                f.add_done_callback(check)
+            bar = Progress(progress)
+            stop = threading.Event()
+
+            def show():
+                while not stop.wait(0.5):
+                    bar.show(*player.progress())
+            t = threading.Thread(target=show, daemon=True)
+            t.start()
+
+            class _Running:            # spin_until's context: stops on shutdown or a signal
+                @staticmethod
+                def ok():
+                    return ctx.ok() and flag.signum is None
+            spin_until(ex, all_done, _Running, timeout_s)
+            stop.set()
+            if flag.signum is not None:
+                bar.done()
+                raise Interrupted(flag.signum, player.progress()[0])
+            if not all_done.done():
+                raise TimeoutError(f'the graph did not finish within {timeout_s} s '
+                                   f'(sim time {player.progress()[0]:.1f} s)')
+            bar.show(*player.progress(), force=True)
+            bar.done()
+            summary = dict(acc.done_future.result())
+            summary['player'] = getattr(player, 'stats', {})
+            if rec:
+                summary['bag'] = {'path': rec.path, 'storage': rec.storage, 'message_count': dict(rec.counts)}
+            return summary
+        finally:
+            for n in nodes.values():
+                close = getattr(n, 'close', None)
+                if close:
+                    close()          # the recorder writes the bag's index and metadata.yaml here
+                ex.remove_node(n)
+                n.destroy_node()
+            ex.shutdown()
+            rclpy.shutdown(context=ctx)
 
 
 def node_command(package: str, executable: str) -> list[str]:
@@ -218,16 +292,24 @@ class Supervisor:
         self.children.append((spec, p, log))
         return p
 
-    def stop(self, grace_s: float = 5.0):
+    def stop(self, grace_s: float = 3.5):
+        """SIGINT to every child (each closes cleanly: the recorder closes its bag), SIGKILL to those
+        still running after ``grace_s``."""
         for _, p, _ in self.children:
             if p.poll() is None:
-                os.killpg(p.pid, signal.SIGINT)
+                try:
+                    os.killpg(p.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
         deadline = time.monotonic() + grace_s
         for _, p, _ in self.children:
             try:
                 p.wait(max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
                 p.wait()
 
     @staticmethod
@@ -240,9 +322,57 @@ class Supervisor:
             return ''
 
 
+class ClockWatch:
+    """The graph's sim time seen from the supervising process: a ``clock`` subscriber in its own
+    context (no signal handlers), spun in a daemon thread. For progress and the interrupt message."""
+
+    def __init__(self, namespace: str):
+        self.ns = None
+        self.ctx = None
+        try:
+            import rclpy
+            from rclpy.executors import SingleThreadedExecutor
+            from rclpy.qos import QoSProfile, ReliabilityPolicy
+            from rosgraph_msgs.msg import Clock
+            from ev_msgs_py import contract as C
+            self.ctx = rclpy.Context()
+            rclpy.init(context=self.ctx)
+            ns = namespace if not namespace or namespace.startswith('/') else '/' + namespace
+            self.node = rclpy.create_node('ev_run_clock_watch', namespace=ns or None, context=self.ctx)
+            self.node.create_subscription(Clock, C.CLOCK, self._on_clock,
+                                          QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+            self.ex = SingleThreadedExecutor(context=self.ctx)
+            self.ex.add_node(self.node)
+            threading.Thread(target=self._spin, daemon=True).start()
+        except Exception:              # progress only: the run goes on without it
+            self.close()
+
+    def _on_clock(self, msg):
+        self.ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+
+    def _spin(self):
+        try:
+            while self.ctx is not None and self.ctx.ok():
+                self.ex.spin_once(timeout_sec=0.1)
+        except Exception:
+            pass
+
+    @property
+    def sim_s(self) -> float | None:
+        return None if self.ns is None else self.ns / 1e9
+
+    def close(self):
+        ctx, self.ctx = self.ctx, None
+        if ctx is not None and ctx.ok():
+            import rclpy
+            rclpy.shutdown(context=ctx)
+
+
 def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
                   timeout_s: float | None = None, env_extra: dict | None = None) -> dict:
-    """Each node its own process. Returns the final summary; raises RuntimeError on a failure."""
+    """Each node its own process. Returns the final summary; raises RuntimeError on a failure and
+    Interrupted on SIGINT/SIGTERM (main thread; every child is stopped with SIGINT first, so the
+    recorder closes its bag)."""
     tmp = tempfile.mkdtemp(prefix='ev_run_')
     if not o.summary_json:
         o.summary_json = os.path.join(tmp, 'summary.json')
@@ -252,30 +382,64 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
     sup = Supervisor()
     bar = Progress(progress)
     t0 = time.monotonic()
-    try:
-        specs = graph_spec(o)
-        for spec in specs:
-            sup.start(spec, o.namespace, env, tmp)
-        finishers = {'cycle_player', 'loss_accountant'}
-        while True:
-            ended = [(s, p, log) for s, p, log in sup.children if p.poll() is not None]
-            for s, p, log in ended:
-                if s.name not in finishers or p.returncode != 0:
-                    raise RuntimeError(f"node '{s.name}' exited with code {p.returncode}; stopping the graph. "
-                                       f"Last lines of its log ({log}):\n    {sup.tail(log)}")
-            if {s.name for s, _, _ in ended} >= finishers:
-                break
-            if timeout_s is not None and time.monotonic() - t0 > timeout_s:
-                raise TimeoutError(f'the graph did not finish within {timeout_s} s')
-            time.sleep(0.05)    # supervision poll of child processes (not a synchronisation)
-        with open(o.summary_json) as f:
-            summary = json.load(f)
+    watch = None
+    with SignalFlag() as flag:
         try:
-            with open(o.stats_json) as f:
-                summary['player'] = json.load(f)
-        except OSError:
-            summary['player'] = {}
-        return summary
-    finally:
-        sup.stop()
-        bar.done()
+            specs = graph_spec(o)
+            watch = ClockWatch(o.namespace)
+            for spec in specs:
+                if flag.signum:
+                    break
+                sup.start(spec, o.namespace, env, tmp)
+            finishers = {'cycle_player', 'loss_accountant'} | ({'bag_recorder'} if o.record_dir else set())
+            total_s = None
+            while True:
+                if flag.signum is not None:
+                    raise Interrupted(flag.signum, watch.sim_s)
+                ended = [(s, p, log) for s, p, log in sup.children if p.poll() is not None]
+                for s, p, log in ended:
+                    if s.name not in finishers or p.returncode != 0:
+                        raise RuntimeError(f"node '{s.name}' exited with code {p.returncode}; stopping the graph. "
+                                           f"Last lines of its log ({log}):\n    {sup.tail(log)}")
+                if {s.name for s, _, _ in ended} >= finishers:
+                    break
+                if timeout_s is not None and time.monotonic() - t0 > timeout_s:
+                    raise TimeoutError(f'the graph did not finish within {timeout_s} s')
+                if watch.sim_s is not None:
+                    total_s = total_s or _cycle_length_s(o)
+                    if total_s:
+                        bar.show(watch.sim_s, total_s)
+                time.sleep(0.05)    # supervision poll of child processes (not a synchronisation)
+            with open(o.summary_json) as f:
+                summary = json.load(f)
+            try:
+                with open(o.stats_json) as f:
+                    summary['player'] = json.load(f)
+            except OSError:
+                summary['player'] = {}
+            if o.record_dir:
+                summary['bag'] = {'path': os.path.abspath(o.record_dir), 'storage': o.record_storage}
+            return summary
+        finally:
+            sup.stop()
+            if watch is not None:
+                watch.close()
+            bar.done()
+
+
+def _cycle_length_s(o: GraphOptions) -> float | None:
+    """Sim length of the run (for the progress line), None if it cannot be worked out."""
+    try:
+        from ev_core.closed_loop import reference_points
+        from ev_core.cycles import load_cycle
+        from ev_msgs_py.bag import is_bag_cycle, recorded_reference
+        if is_bag_cycle(o.cycle):
+            steps = recorded_reference(o.cycle).steps
+        else:
+            steps = len(reference_points(load_cycle(o.cycle).scaled(o.speed_scale), o.dt_s)[0]) - 1
+        steps *= o.loops
+        if o.max_steps:
+            steps = min(steps, o.max_steps)
+        return steps * o.dt_s
+    except Exception:
+        return None

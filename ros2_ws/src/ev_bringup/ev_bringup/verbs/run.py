@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import sys
 
 from ..cli import print_json
 
@@ -9,12 +10,15 @@ DESCRIPTION = 'run the ROS 2 graph over a drive cycle and print the loss table'
 
 
 def add_arguments(p):
-    p.add_argument('--cycle', default='udds', help='udds (default), hwfet, nedc, or a CSV path')
-    p.add_argument('--speed-scale', type=float, default=0.5, help='speed multiplier (default 0.5)')
+    p.add_argument('--cycle', default='udds',
+                   help='udds (default), hwfet, nedc, a CSV path, or bag:DIR (replay the reference of a recorded run)')
+    p.add_argument('--speed-scale', type=float, default=None,
+                   help='speed multiplier (default 0.5; 1 for bag: cycles, which are recorded already scaled)')
     p.add_argument('--front', default='pmsm1', help='front motors (default pmsm1)')
     p.add_argument('--rear', default='pmsm2', help='rear motors (default pmsm2)')
     p.add_argument('--strategy', default='elrs', help='elrs (default), ass, or beta=<0..1>')
-    p.add_argument('--dt', type=float, default=0.1, help='control step in s (default 0.1)')
+    p.add_argument('--dt', type=float, default=None,
+                   help='control step in s (default 0.1; bag: cycles use the recorded step)')
     p.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
     p.add_argument('--realtime-factor', type=float, default=1.0, help='realtime mode: sim s per wall s')
     p.add_argument('--loops', type=int, default=1, help='play the cycle this many times back to back')
@@ -25,6 +29,11 @@ def add_arguments(p):
     p.add_argument('--processes', action='store_true', help='one process per node, as ros2 run would')
     p.add_argument('--network', action='store_true',
                    help='allow DDS discovery beyond this machine (default: loopback only)')
+    p.add_argument('--record', default='', metavar='DIR',
+                   help='record every topic of the graph into the rosbag2 bag DIR (must not exist)')
+    p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap', help='bag storage (default mcap)')
+    p.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
+                   help='with --record: only these graph topics (relative names; default all)')
     p.add_argument('--timeout', type=float, default=None, help='give up after this many wall seconds')
     p.add_argument('--json', action='store_true', help='print the summary as one JSON object')
 
@@ -35,34 +44,68 @@ def options(args):
                         strategy=args.strategy, dt_s=args.dt, mode=args.mode,
                         realtime_factor=args.realtime_factor, loops=args.loops, max_steps=args.max_steps,
                         namespace=args.namespace, summary_json=os.path.abspath(args.summary_json) if args.summary_json else '',
-                        timeseries_csv=os.path.abspath(args.timeseries_csv) if args.timeseries_csv else '')
+                        timeseries_csv=os.path.abspath(args.timeseries_csv) if args.timeseries_csv else '',
+                        record_dir=os.path.abspath(args.record) if args.record else '',
+                        record_storage=args.storage, record_topics=list(args.topics or []))
+
+
+def resolve_cycle(args):
+    """--speed-scale and --dt defaults: 0.5 and 0.1 s; for bag:DIR the recorded reference is
+    replayed as it was (scale 1 unless given, the recorded step; another --dt is an error)."""
+    from ev_msgs_py.bag import is_bag_cycle, recorded_reference
+    if is_bag_cycle(args.cycle):
+        rec = recorded_reference(args.cycle)
+        if args.dt is not None and args.dt != rec.dt_s:
+            raise ValueError(f'--dt {args.dt:g}: {args.cycle} was recorded with a {rec.dt_s:g} s step '
+                             f'(leave --dt out to replay it)')
+        args.dt = rec.dt_s
+        args.speed_scale = 1.0 if args.speed_scale is None else args.speed_scale
+        rec.cycle.scaled(args.speed_scale)
+        return
+    from ev_core.cycles import load_cycle
+    args.dt = 0.1 if args.dt is None else args.dt
+    args.speed_scale = 0.5 if args.speed_scale is None else args.speed_scale
+    load_cycle(args.cycle).scaled(args.speed_scale)
 
 
 def validate(args):
-    """Fail before starting anything on configuration errors (cycle, motors, strategy)."""
-    from ev_core.cycles import load_cycle
+    """Fail before starting anything on configuration errors (cycle, motors, strategy, bag)."""
     from ev_core.params import load_motor
     from ev_core.split import parse_strategy
-    load_cycle(args.cycle).scaled(args.speed_scale)
+    resolve_cycle(args)
     load_motor(args.front)
     load_motor(args.rear)
     parse_strategy(args.strategy)
     if not args.dt > 0:
         raise ValueError(f'--dt must be > 0, got {args.dt}')
+    if args.topics and not args.record:
+        raise ValueError('--topics needs --record DIR')
+    if args.record:
+        from ..recorder import check_topics
+        if args.topics:
+            check_topics(args.topics)
+        if os.path.exists(args.record):
+            raise OSError(f'{os.path.abspath(args.record)}: the bag directory exists already '
+                          f'(rosbag2 bags are never overwritten)')
 
 
 def main(args) -> int:
     from ev_core.report import loss_table
 
-    from ..graph import LOOPBACK_ENV, run_composed, run_processes
+    from ..graph import LOOPBACK_ENV, Interrupted, run_composed, run_processes
     validate(args)
     if not args.network:
         os.environ.update(LOOPBACK_ENV)
     o = options(args)
-    if args.processes:
-        summary = run_processes(o, network=args.network, progress=not args.json, timeout_s=args.timeout)
-    else:
-        summary = run_composed(o, progress=not args.json, timeout_s=args.timeout)
+    try:
+        if args.processes:
+            summary = run_processes(o, network=args.network, progress=not args.json, timeout_s=args.timeout)
+        else:
+            summary = run_composed(o, progress=not args.json, timeout_s=args.timeout)
+    except Interrupted as exc:
+        bag = f'; bag {o.record_dir} closed' if o.record_dir and os.path.isfile(os.path.join(o.record_dir, 'metadata.yaml')) else ''
+        print(f'ev run: {exc}{bag}', file=sys.stderr)
+        return 130
     if args.json:
         print_json(summary)
         return 0
