@@ -38,9 +38,18 @@ class CyclePlayer(Node):
         super().__init__(node_name, **kwargs)
         ro = dict(read_only=True)
         cycle = self.declare_parameter('cycle', 'udds', ParameterDescriptor(
-            description='udds, hwfet, nedc, or a CSV path (time_s,speed_mps[,grade])', **ro)).value
-        scale = self.declare_parameter('speed_scale', 0.5, _float_desc('speed multiplier', 1e-3, 10.0)).value
-        self.dt_s = self.declare_parameter('dt_s', 0.1, _float_desc('control step (s)', 1e-4, 10.0)).value
+            description='udds, hwfet, nedc, a CSV path (time_s,speed_mps[,grade]), or bag:DIR (the '
+            'reference of a recorded run: speed_scale defaults to 1, dt_s is the recorded step)', **ro)).value
+        from ev_msgs_py.bag import is_bag_cycle, recorded_reference
+        rec = recorded_reference(cycle) if is_bag_cycle(cycle) else None
+        scale = self.declare_parameter('speed_scale', 1.0 if rec else 0.5, _float_desc('speed multiplier', 1e-3, 10.0)).value
+        self.dt_s = self.declare_parameter('dt_s', rec.dt_s if rec else 0.1, _float_desc('control step (s)', 1e-4, 10.0)).value
+        if rec and self.dt_s != rec.dt_s:
+            raise ValueError(f"parameter 'dt_s': {cycle} was recorded with a {rec.dt_s:g} s step, "
+                             f"got {self.dt_s:g} (leave dt_s unset to replay it)")
+        self.extra_subscribers = list(self.declare_parameter('extra_subscribers', [''], ParameterDescriptor(
+            description='topics that must each have one more subscriber before step 0 (a recorder); '
+            'one entry per extra subscriber, empty entries ignored', **ro)).value)
         self.mode = self.declare_parameter('mode', 'lockstep', ParameterDescriptor(
             description='lockstep (as fast as the graph goes) or realtime', **ro)).value
         self.factor = self.declare_parameter('realtime_factor', 1.0, _float_desc('realtime speed-up', 1e-3, 1e4)).value
@@ -54,7 +63,7 @@ class CyclePlayer(Node):
             description='write step timing statistics here at the end', **ro)).value
         if self.mode not in ('lockstep', 'realtime'):
             raise ValueError(f"parameter 'mode': expected lockstep or realtime, got {self.mode!r}")
-        t, v, g, d = reference_points(load_cycle(cycle).scaled(scale), self.dt_s)
+        t, v, g, d = reference_points((rec.cycle if rec else load_cycle(cycle)).scaled(scale), self.dt_s)
         self.v, self.g, self.d = v, g, d
         self.steps_per_loop = len(t) - 1
         total = self.steps_per_loop * self.loops
@@ -80,7 +89,10 @@ class CyclePlayer(Node):
     # --- start-up: wait until every subscriber of the graph is there ---------------------
     def missing(self) -> list[str]:
         out = []
-        for topic, n in C.MIN_SUBSCRIBERS.items():
+        need = dict(C.MIN_SUBSCRIBERS)
+        for topic in filter(None, self.extra_subscribers):
+            need[topic] = need.get(topic, 0) + 1
+        for topic, n in need.items():
             have = self.count_subscribers(self.resolve_topic_name(topic))
             if have < n:
                 out.append(f'{topic} ({have}/{n} subscribers)')
