@@ -1,6 +1,8 @@
 """Battery: Thevenin source U_oc with ohmic resistance R_b (MODEL.md section 5)."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .params import BatteryParams
@@ -15,8 +17,12 @@ def current_a(p: BatteryParams, dc_power_w):
 
     Written as 2 P / (U + sqrt(U^2 - 4 R P)) so it has no cancellation near P = 0.
     """
-    pw = np.asarray(dc_power_w, dtype=float)
     u, r = p.open_circuit_voltage_v, p.internal_resistance_ohm
+    if type(dc_power_w) is float:                       # the control loop: plain floats
+        disc = u * u - 4.0 * r * dc_power_w
+        if disc >= 0.0:
+            return 2.0 * dc_power_w / (u + math.sqrt(disc))
+    pw = np.asarray(dc_power_w, dtype=float)
     disc = u * u - 4.0 * r * pw
     if np.any(disc < 0.0):
         raise BatteryOverloadError(
@@ -25,18 +31,18 @@ def current_a(p: BatteryParams, dc_power_w):
 
 
 def loss_w(p: BatteryParams, current):
-    i = np.asarray(current, dtype=float)
+    i = current if type(current) is float else np.asarray(current, dtype=float)
     return p.internal_resistance_ohm * i * i
 
 
 def chemical_power_w(p: BatteryParams, current):
-    return p.open_circuit_voltage_v * np.asarray(current, dtype=float)
+    return p.open_circuit_voltage_v * (current if type(current) is float else np.asarray(current, dtype=float))
 
 
 def terminal_voltage_v(p: BatteryParams, current):
-    return p.open_circuit_voltage_v - p.internal_resistance_ohm * np.asarray(current, dtype=float)
+    return p.open_circuit_voltage_v - p.internal_resistance_ohm * (current if type(current) is float else np.asarray(current, dtype=float))
 
 
 def soc_after(p: BatteryParams, soc, charge_c):
     """SOC after drawing ``charge_c`` coulombs."""
-    return soc - np.asarray(charge_c, dtype=float) / (p.capacity_ah * 3600.0)
+    return soc - (charge_c if type(charge_c) is float else np.asarray(charge_c, dtype=float)) / (p.capacity_ah * 3600.0)

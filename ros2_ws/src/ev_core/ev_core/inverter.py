@@ -31,7 +31,7 @@ def coefficients(p: InverterParams) -> tuple[float, float]:
 
 
 def loss(p: InverterParams, i_pk_a) -> InverterLoss:
-    i = np.asarray(i_pk_a, dtype=float)
+    i = i_pk_a if type(i_pk_a) is float else np.asarray(i_pk_a, dtype=float)
     d = dead_time_share(p)
     i_rms_sq = 0.5 * i * i
     mean_rect = 2.0 * i / math.pi

@@ -2,6 +2,7 @@
 branch, Morimoto model), friction. Amplitude-invariant dq frame, i_od = 0 (surface PM)."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,8 +28,17 @@ def torque_constant_a_per_nm(p: PmsmParams) -> float:
     return 1.0 / (1.5 * p.pole_pairs * p.psi_f_wb)
 
 
+def is_scalar(*xs) -> bool:
+    """All Python floats: the control loop's case, computed with math instead of numpy (the
+    same formulas; numpy's per-call overhead is several microseconds per operation)."""
+    for x in xs:
+        if type(x) is not float:
+            return False
+    return True
+
+
 def iron_resistance_ohm(p: PmsmParams, w_e):
-    return p.ri0_ohm + p.ri_slope_ohm_s_per_rad * np.asarray(w_e, dtype=float)
+    return p.ri0_ohm + p.ri_slope_ohm_s_per_rad * (w_e if is_scalar(w_e) else np.asarray(w_e, dtype=float))
 
 
 def operating_point(p: PmsmParams, torque_nm, speed_radps) -> PmsmOperatingPoint:
@@ -37,11 +47,17 @@ def operating_point(p: PmsmParams, torque_nm, speed_radps) -> PmsmOperatingPoint
     The electromagnetic torque is T_e = T + T_f sign(w) (friction opposes motion). At
     standstill nothing flows (the model's s(V) = 0 case) unless a torque is asked.
     """
-    t = np.asarray(torque_nm, dtype=float)
-    w = np.asarray(speed_radps, dtype=float)
+    scalar = is_scalar(torque_nm, speed_radps)
+    if scalar:
+        t, w, sqrt = torque_nm, speed_radps, math.sqrt
+        sign = float((w > 0.0) - (w < 0.0))
+    else:
+        t = np.asarray(torque_nm, dtype=float)
+        w = np.asarray(speed_radps, dtype=float)
+        sqrt, sign = np.sqrt, np.sign(w)
     w_e = p.pole_pairs * w
-    r_i = iron_resistance_ohm(p, np.abs(w_e))
-    t_e = t + p.friction_torque_nm * np.sign(w)
+    r_i = iron_resistance_ohm(p, abs(w_e))
+    t_e = t + p.friction_torque_nm * sign
     i_oq = t_e * torque_constant_a_per_nm(p)
     i_cd = -w_e * p.lq_h * i_oq / r_i
     i_cq = w_e * p.psi_f_wb / r_i
@@ -49,15 +65,18 @@ def operating_point(p: PmsmParams, torque_nm, speed_radps) -> PmsmOperatingPoint
     i_q = i_oq + i_cq
     copper = 1.5 * p.ra_ohm * (i_d * i_d + i_q * i_q)
     iron = 1.5 * r_i * (i_cd * i_cd + i_cq * i_cq)
-    friction = p.friction_torque_nm * np.abs(w)
+    friction = p.friction_torque_nm * abs(w)
     v_d = p.ra_ohm * i_d - w_e * p.lq_h * i_oq
     v_q = p.ra_ohm * i_q + w_e * p.psi_f_wb
-    return PmsmOperatingPoint(t_e, i_d, i_q, np.sqrt(i_d * i_d + i_q * i_q),
-                              np.sqrt(v_d * v_d + v_q * v_q), copper, iron, friction)
+    return PmsmOperatingPoint(t_e, i_d, i_q, sqrt(i_d * i_d + i_q * i_q),
+                              sqrt(v_d * v_d + v_q * v_q), copper, iron, friction)
 
 
 def torque_limit_nm(p: PmsmParams, speed_radps):
     """Largest output torque magnitude at this speed: min(T_max, P_max / |w|)."""
+    if is_scalar(speed_radps):
+        w = abs(speed_radps)
+        return min(p.max_torque_nm, p.max_power_w / w) if w > 0.0 else p.max_torque_nm
     w = np.abs(np.asarray(speed_radps, dtype=float))
     with np.errstate(divide='ignore'):
         return np.minimum(p.max_torque_nm, np.where(w > 0.0, p.max_power_w / np.where(w > 0, w, 1.0), np.inf))

@@ -317,9 +317,7 @@ class ScalarElrs:
         if not groups:
             return out, torque_nm
         w = abs(speed_radps)
-        # min(T_max, P_max / w) as MotorDrive.torque_limit_nm, in Python floats (a third faster)
-        lims = [min(d.motor.max_torque_nm, d.motor.max_power_w / w) if w > 0 else d.motor.max_torque_nm
-                for d, _ in groups]
+        lims = [d.torque_limit_nm(w) for d, _ in groups]       # plain floats in, plain floats out
         cap = sum(len(idx) * l for (d, idx), l in zip(groups, lims))
         total = min(max(torque_nm, -cap), cap)
         if len(groups) == 1:

@@ -1,6 +1,8 @@
 """Longitudinal road load and brake blending (MODEL.md sections 1-2). Vectorised over steps."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .params import VehicleParams
@@ -13,13 +15,20 @@ def road_load_force_n(p: VehicleParams, speed_mps, accel_mps2, grade=0.0):
     theta = arctan(grade). s(V) = 1 when moving. At standstill with no acceleration demand the
     force is zero (the car is held by its brakes; no loss while stopped).
     """
-    v = np.asarray(speed_mps, dtype=float)
-    a = np.asarray(accel_mps2, dtype=float)
-    theta = np.arctan(np.asarray(grade, dtype=float))
+    scalar = type(speed_mps) is float and type(accel_mps2) is float and type(grade) is float
+    if scalar:                   # the control loop: plain floats, the same formula with math
+        v, a, atan, cos, sin = speed_mps, accel_mps2, math.atan, math.cos, math.sin
+    else:
+        v = np.asarray(speed_mps, dtype=float)
+        a = np.asarray(accel_mps2, dtype=float)
+        grade, atan, cos, sin = np.asarray(grade, dtype=float), np.arctan, np.cos, np.sin
+    theta = atan(grade)
     moving = v > 0.0
-    f = (p.mass_kg * p.gravity_mps2 * p.rolling_coefficient * np.cos(theta) * moving
+    f = (p.mass_kg * p.gravity_mps2 * p.rolling_coefficient * cos(theta) * moving
          + 0.5 * p.air_density_kg_per_m3 * p.drag_coefficient * p.frontal_area_m2 * v * v
-         + p.mass_kg * p.gravity_mps2 * np.sin(theta) + p.mass_kg * a)
+         + p.mass_kg * p.gravity_mps2 * sin(theta) + p.mass_kg * a)
+    if scalar:
+        return f if (moving or a != 0.0) else 0.0
     return np.where(moving | (a != 0.0), f, 0.0)
 
 

@@ -172,3 +172,34 @@ def test_torque_limits(request, inverter, name):
     # output power at the limit never exceeds P_max anywhere up to the rating
     w = np.linspace(0.0, RATED_RADPS, 1001)
     assert np.all(drive.torque_limit_nm(w) * w <= t['P_max'] * (1 + 1e-15))
+
+
+def test_float_inputs_take_the_math_path_with_the_same_numbers(drive, vehicle, battery):
+    """The control loop passes Python floats and gets math-module results; they equal the numpy
+    results elementwise (same formulas) over the envelope, regeneration and standstill included."""
+    from ev_core import battery as bat
+    from ev_core import vehicle as veh
+    rng = np.random.default_rng(7)
+    t = rng.uniform(-1.2, 1.2, 400) * drive.motor.max_torque_nm
+    w = np.concatenate([rng.uniform(-60.0, 60.0, 396), [0.0, 0.0, 1e-9, -1e-9]])
+    vec = drive.breakdown(t, w)
+    lim = drive.torque_limit_nm(w)
+    for i in range(len(t)):
+        b = drive.breakdown(float(t[i]), float(w[i]))
+        assert type(b.copper_w) is float and type(b.switching_w) is float
+        for f in ('copper_w', 'iron_w', 'friction_w', 'conduction_w', 'dead_time_w', 'switching_w', 'i_pk_a', 'v_pk_v'):
+            assert getattr(b, f) == pytest.approx(float(getattr(vec, f)[i]), rel=1e-13, abs=1e-300), (f, t[i], w[i])
+        assert drive.torque_limit_nm(float(w[i])) == pytest.approx(float(lim[i]), rel=1e-15)
+    v = rng.uniform(0.0, 30.0, 200)
+    v[:20] = 0.0
+    a = rng.uniform(-3.0, 3.0, 200)
+    a[:10] = 0.0
+    g = rng.uniform(-0.1, 0.1, 200)
+    f_vec = veh.road_load_force_n(vehicle, v, a, g)
+    p = rng.uniform(-8e3, 8e3, 200)
+    i_vec = bat.current_a(battery, p)
+    for k in range(200):
+        assert veh.road_load_force_n(vehicle, float(v[k]), float(a[k]), float(g[k])) == pytest.approx(float(f_vec[k]), rel=1e-13, abs=1e-12)
+        assert bat.current_a(battery, float(p[k])) == pytest.approx(float(i_vec[k]), rel=1e-14, abs=1e-300)
+    with pytest.raises(bat.BatteryOverloadError):
+        bat.current_a(battery, 1e9)

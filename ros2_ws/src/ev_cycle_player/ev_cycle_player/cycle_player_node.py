@@ -1,7 +1,8 @@
 """cycle_player: owns simulated time; publishes clock and the stamped speed reference.
 
-lockstep: step k+1 is published when the plant's battery state for t_k+1 arrives (the last
-message of a step), so the graph runs as fast as it can and deterministically. If a step does
+lockstep: step k+1 is published when the plant's joint_states for t_k+1 arrive, so the graph runs
+as fast as it can and deterministically; the motors' loss reports and the battery of step k
+complete while step k+1 is being commanded (every node orders its inputs by stamp). If a step does
 not complete within ``step_timeout_s`` (wall) the reference is published again; nodes answer a
 repeated stamp by repeating their output, so a slow start-up cannot lose a step.
 realtime: steps follow the wall clock times ``realtime_factor``; period jitter and overruns are
@@ -18,7 +19,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import BatteryState
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from ev_core.closed_loop import reference_points
@@ -80,7 +81,9 @@ class CyclePlayer(Node):
         self.pub_clock = self.create_publisher(Clock, C.CLOCK, C.CLOCK_QOS)
         self.pub_ref = self.create_publisher(X.JointState, C.REFERENCE, C.STEP_QOS)
         self.pub_event = self.create_publisher(Header, C.CYCLE_EVENT, C.LATCHED_QOS)
-        self.create_subscription(BatteryState, C.BATTERY, self.on_battery, C.STEP_QOS)
+        self.create_subscription(JointState, C.JOINT_STATES, self.on_plant_state, C.STEP_QOS)
+        self._clock_msg = Clock()
+        self._ref = None
         self.t_start = time.monotonic()
         self.wait_timer = self.create_timer(0.02, self.check_ready)
         self.guard = None
@@ -120,9 +123,13 @@ class CyclePlayer(Node):
     def send(self, k: int):
         i = k % self.steps_per_loop
         ns = self.stamp(k)
-        self.pub_clock.publish(Clock(clock=X.time_msg(ns)))
-        self.pub_ref.publish(X.labelled(ns, C.REFERENCE_FIELDS, (
-            self.v[i], self.v[i + 1], self.dt_s, self.g[i], self.d[i], float(k), float(k // self.steps_per_loop))))
+        c = self._clock_msg.clock
+        c.sec, c.nanosec = ns // X.NS, ns % X.NS
+        self.pub_clock.publish(self._clock_msg)
+        self._ref = X.labelled(ns, C.REFERENCE_FIELDS, (
+            self.v[i], self.v[i + 1], self.dt_s, self.g[i], self.d[i], float(k), float(k // self.steps_per_loop)),
+            msg=self._ref)
+        self.pub_ref.publish(self._ref)
         now = time.monotonic()
         if self.wall_sent:
             self.periods.append(now - self.wall_sent)
@@ -134,7 +141,7 @@ class CyclePlayer(Node):
             self.get_logger().warn(f'step {self.k} not complete after {self.step_timeout_s:g} s: sending it again')
             self.send(self.k)
 
-    def on_battery(self, msg: BatteryState):
+    def on_plant_state(self, msg: JointState):
         k_done = X.stamp_ns(msg.header.stamp) // self.dt_ns - 1
         if k_done <= self.completed:
             return

@@ -34,6 +34,7 @@ class MotorSimNode(Node):
         self.pending: tuple[int, int, float] | None = None     # (stamp, dt, start speed) of step in flight
         self.last_joint: tuple[int, JointState] | None = None
         self.last_state: tuple[int, JointState, int] | None = None
+        self._joint = self._state = None          # the outgoing messages, refilled each step
         self.pub_joint = self.create_publisher(JointState, C.motor_joint_topic(self.wheel), C.STEP_QOS)
         self.pub_state = self.create_publisher(JointState, C.motor_state_topic(self.wheel), C.STEP_QOS)
         self.create_subscription(JointState, C.COMMAND, self.on_command, C.STEP_QOS)
@@ -61,7 +62,8 @@ class MotorSimNode(Node):
             k_ns, _, w0 = self.pending
             self.pending = None
             st = self.core.losses(w0, speed, (ns - k_ns) / X.NS)
-            out = X.labelled(k_ns, C.MOTOR_FIELDS, [st[f] for f in C.MOTOR_FIELDS], frame_id=self.joint)
+            out = self._state = X.labelled(k_ns, C.MOTOR_FIELDS, [st[f] for f in C.MOTOR_FIELDS],
+                                           frame_id=self.joint, msg=self._state)
             self.pub_state.publish(out)
             self.last_state = (k_ns, out, ns)
         self.try_respond(ns)
@@ -81,7 +83,7 @@ class MotorSimNode(Node):
             for k in [k for k in d if k < ns]:
                 del d[k]
         mean = self.core.respond(cmd, w0, dt)
-        out = X.motor_joint(ns, self.joint, self.core.angle_rad, w0, mean)
+        out = self._joint = X.motor_joint(ns, self.joint, self.core.angle_rad, w0, mean, msg=self._joint)
         self.pub_joint.publish(out)
         self.last_joint = (ns, out)
         self.pending = (ns, 0, w0)

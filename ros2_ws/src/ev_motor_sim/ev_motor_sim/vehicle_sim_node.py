@@ -41,8 +41,9 @@ class VehicleSimNode(Node):
     def publish_state(self, ns: int, wheel_torques):
         p = self.core
         w = p.speed / self.vehicle.wheel_radius_m
-        msgs = (X.odometry(ns, p.distance, p.speed, p.accel, self.grade),
-                X.joint_states(ns, self.angles, [w] * 4, wheel_torques))
+        old = self.last_state_msgs or (None, None)
+        msgs = (X.odometry(ns, p.distance, p.speed, p.accel, self.grade, msg=old[0]),
+                X.joint_states(ns, self.angles, [w] * 4, wheel_torques, msg=old[1]))
         self.pub_odom.publish(msgs[0])
         self.pub_joints.publish(msgs[1])
         self.state_ns = ns
@@ -94,7 +95,7 @@ class VehicleSimNode(Node):
         for i in range(4):
             self.angles[i] = (self.angles[i] + 0.5 * (w0 + w1) * dt) % 6.283185307179586
         end = ns + int(round(dt * X.NS))
-        self.integrated = {ns: end}
+        self.integrated[ns] = end           # until its battery step (which may come after step k+1)
         self.publish_state(end, [t + brake / 4 for t in torques])
         self.try_battery(ns)
 
@@ -110,10 +111,11 @@ class VehicleSimNode(Node):
             return
         del self.dc[ns]
         self.refs.pop(ns, None)
-        end = self.integrated[ns]
+        end = self.integrated.pop(ns)
         dt = (end - ns) / X.NS
         b = self.core.battery_step(sum(dc[i] for i in range(4)), dt)
-        msg = X.battery_state(end, b['terminal_voltage_v'], b['current_a'], b['soc'], self.battery.capacity_ah)
+        msg = X.battery_state(end, b['terminal_voltage_v'], b['current_a'], b['soc'], self.battery.capacity_ah,
+                              msg=self.last_battery[1] if self.last_battery else None)
         self.pub_battery.publish(msg)
         self.last_battery = (end, msg)
 

@@ -59,10 +59,8 @@ VCU_FIELDS = ('step_s', 'speed_reference_mps', 'speed_mps', 'tracking_error_mps'
 MIN_SUBSCRIBERS = {
     REFERENCE: 6,            # vcu, vehicle_sim, four motor sims
     COMMAND: 5,              # four motor sims, vehicle_sim
-    ODOM: 1,                 # vcu
-    JOINT_STATES: 4,         # four motor sims
+    JOINT_STATES: 6,         # four motor sims, vcu (wheel speeds), cycle_player (releases the next step)
     VCU_STATUS: 1,           # loss_accountant
-    BATTERY: 1,              # cycle_player
     **{f'motors/{w}/state': 2 for w in WHEELS},        # vehicle_sim, loss_accountant
     **{f'motors/{w}/joint_state': 1 for w in WHEELS},  # vehicle_sim
 }

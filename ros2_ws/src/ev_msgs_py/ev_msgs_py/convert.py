@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from array import array
 from typing import Mapping, Sequence
 
 from builtin_interfaces.msg import Time
@@ -31,13 +32,27 @@ def seconds(ns: int) -> float:
     return ns / NS
 
 
-def labelled(ns: int, labels: Sequence[str], values: Sequence[float], frame_id: str = '') -> JointState:
-    m = JointState()
-    m.header.stamp = time_msg(ns)
-    m.header.frame_id = frame_id
-    m.name = list(labels)
-    m.position = [float(v) for v in values]
-    return m
+# Builders take an optional ``msg`` to refill: a node keeps one message per publisher and only
+# sets the stamp and the values each step (the names are set once). Building a message afresh
+# costs several microseconds per field through the generated setters' checks; refilling with
+# array('d') values costs about one. A refilled message is the node's last one, which is what a
+# node repeats when a step is re-sent.
+
+def set_stamp(header, ns: int) -> None:
+    st = header.stamp
+    st.sec = ns // NS
+    st.nanosec = ns % NS
+
+
+def labelled(ns: int, labels: Sequence[str], values: Sequence[float], frame_id: str = '',
+             msg: JointState | None = None) -> JointState:
+    if msg is None:
+        msg = JointState()
+        msg.header.frame_id = frame_id
+        msg.name = list(labels)
+    set_stamp(msg.header, ns)
+    msg.position = array('d', values)
+    return msg
 
 
 def read_labelled(msg: JointState, labels: Sequence[str]) -> list[float]:
@@ -55,12 +70,15 @@ def as_dict(msg: JointState) -> dict[str, float]:
     return dict(zip(msg.name, msg.position))
 
 
-def command(ns: int, motor_nm: Sequence[float], brake_nm: Sequence[float]) -> JointState:
-    m = JointState()
-    m.header.stamp = time_msg(ns)
-    m.name = list(COMMAND_NAMES)
-    m.effort = [float(x) for x in motor_nm] + [float(x) for x in brake_nm]
-    return m
+def command(ns: int, motor_nm: Sequence[float], brake_nm: Sequence[float], msg: JointState | None = None) -> JointState:
+    if msg is None:
+        msg = JointState()
+        msg.name = list(COMMAND_NAMES)
+    set_stamp(msg.header, ns)
+    e = array('d', motor_nm)
+    e.extend(brake_nm)
+    msg.effort = e
+    return msg
 
 
 def read_command(m: JointState) -> tuple[int, list[float], list[float]]:
@@ -70,23 +88,35 @@ def read_command(m: JointState) -> tuple[int, list[float], list[float]]:
     return stamp_ns(m.header.stamp), e[:4], e[4:]
 
 
-def joint_states(ns: int, angle_rad, speed_radps, torque_nm) -> JointState:
-    m = JointState()
-    m.header.stamp = time_msg(ns)
-    m.name = list(WHEEL_JOINTS)
-    m.position = [float(x) for x in angle_rad]
-    m.velocity = [float(x) for x in speed_radps]
-    m.effort = [float(x) for x in torque_nm]
-    return m
+def joint_states(ns: int, angle_rad, speed_radps, torque_nm, msg: JointState | None = None) -> JointState:
+    if msg is None:
+        msg = JointState()
+        msg.name = list(WHEEL_JOINTS)
+    set_stamp(msg.header, ns)
+    msg.position = array('d', angle_rad)
+    msg.velocity = array('d', speed_radps)
+    msg.effort = array('d', torque_nm)
+    return msg
 
 
-def odometry(ns: int, distance_m: float, speed_mps: float, accel_mps2: float, grade: float) -> Odometry:
+def read_wheel_speeds(m: JointState) -> float:
+    """Mean wheel speed (rad/s) of a joint_states message of the four wheel joints."""
+    if len(m.velocity) != len(WHEEL_JOINTS) or list(m.name) != list(WHEEL_JOINTS):
+        raise ContractError(f'joint_states must name {list(WHEEL_JOINTS)} with one velocity each')
+    v = m.velocity
+    return 0.25 * (v[0] + v[1] + v[2] + v[3])
+
+
+def odometry(ns: int, distance_m: float, speed_mps: float, accel_mps2: float, grade: float,
+             msg: Odometry | None = None) -> Odometry:
     """The car in the odom frame: x along the road, pitch from the grade (REP 103: uphill is
     negative pitch), forward speed in twist.linear.x."""
-    m = Odometry()
-    m.header.stamp = time_msg(ns)
-    m.header.frame_id = 'odom'
-    m.child_frame_id = 'base_link'
+    m = msg
+    if m is None:
+        m = Odometry()
+        m.header.frame_id = 'odom'
+        m.child_frame_id = 'base_link'
+    set_stamp(m.header, ns)
     m.pose.pose.position.x = float(distance_m)
     half = -0.5 * math.atan(grade)
     m.pose.pose.orientation.y = math.sin(half)
@@ -100,19 +130,22 @@ def read_odometry(m: Odometry) -> tuple[int, float, float]:
     return stamp_ns(m.header.stamp), m.pose.pose.position.x, m.twist.twist.linear.x
 
 
-def motor_joint(ns: int, joint: str, angle_rad: float, speed_radps: float, torque_nm: float) -> JointState:
-    m = JointState()
-    m.header.stamp = time_msg(ns)
-    m.name = [joint]
-    m.position = [float(angle_rad)]
-    m.velocity = [float(speed_radps)]
-    m.effort = [float(torque_nm)]
-    return m
+def motor_joint(ns: int, joint: str, angle_rad: float, speed_radps: float, torque_nm: float,
+                msg: JointState | None = None) -> JointState:
+    if msg is None:
+        msg = JointState()
+        msg.name = [joint]
+    set_stamp(msg.header, ns)
+    msg.position = array('d', (angle_rad,))
+    msg.velocity = array('d', (speed_radps,))
+    msg.effort = array('d', (torque_nm,))
+    return msg
 
 
-def battery_state(ns: int, voltage_v: float, current_a: float, soc: float, capacity_ah: float) -> BatteryState:
-    m = BatteryState()
-    m.header.stamp = time_msg(ns)
+def battery_state(ns: int, voltage_v: float, current_a: float, soc: float, capacity_ah: float,
+                  msg: BatteryState | None = None) -> BatteryState:
+    m = msg if msg is not None else BatteryState()
+    set_stamp(m.header, ns)
     m.voltage = float(voltage_v)
     m.current = float(-current_a)       # ROS convention: negative while discharging
     m.charge = float(soc * capacity_ah)

@@ -2,7 +2,6 @@
 split (elrs, ass, fixed beta) within the motors' limits. One command per reference step."""
 from __future__ import annotations
 
-from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import JointState
@@ -35,13 +34,15 @@ class VcuNode(Node):
             feedforward=self.declare_parameter('feedforward', True, ParameterDescriptor(
                 description='road-load feedforward on', read_only=True)).value)
         self.core = CL.Vcu(vehicle, front, rear, inverter, strategy, gains)
+        self.radius_m = vehicle.wheel_radius_m
         self.refs: dict[int, list[float]] = {}
         self.odom: dict[int, float] = {}
         self.last: tuple[int, JointState, JointState] | None = None
+        self._cmd = self._status = None          # the outgoing messages, refilled each step
         self.pub_cmd = self.create_publisher(JointState, C.COMMAND, C.STEP_QOS)
         self.pub_status = self.create_publisher(JointState, C.VCU_STATUS, C.STEP_QOS)
         self.create_subscription(JointState, C.REFERENCE, self.on_reference, C.STEP_QOS)
-        self.create_subscription(Odometry, C.ODOM, self.on_odom, C.STEP_QOS)
+        self.create_subscription(JointState, C.JOINT_STATES, self.on_wheels, C.STEP_QOS)
 
     def on_reference(self, msg: JointState):
         ns = X.stamp_ns(msg.header.stamp)
@@ -52,9 +53,10 @@ class VcuNode(Node):
         self.refs[ns] = X.read_labelled(msg, C.REFERENCE_FIELDS)
         self.try_step(ns)
 
-    def on_odom(self, msg: Odometry):
-        ns, _, speed = X.read_odometry(msg)
-        self.odom[ns] = speed
+    def on_wheels(self, msg: JointState):
+        """Car speed from the wheel speeds (mean of the four, times the wheel radius)."""
+        ns = X.stamp_ns(msg.header.stamp)
+        self.odom[ns] = X.read_wheel_speeds(msg) * self.radius_m
         self.try_step(ns)
 
     def try_step(self, ns: int):
@@ -67,9 +69,9 @@ class VcuNode(Node):
                 del d[k]
         v_now, v_next, dt, grade = ref[0], ref[1], ref[2], ref[3]
         out = self.core.step(v_next, v_now, speed, grade, dt)
-        cmd = X.command(ns, out.motor_nm, out.brake_nm)
+        cmd = self._cmd = X.command(ns, out.motor_nm, out.brake_nm, msg=self._cmd)
         f = CL.vcu_fields(out, speed, v_now, dt)
-        status = X.labelled(ns, C.VCU_FIELDS, [f[k] for k in C.VCU_FIELDS])
+        status = self._status = X.labelled(ns, C.VCU_FIELDS, [f[k] for k in C.VCU_FIELDS], msg=self._status)
         self.pub_cmd.publish(cmd)
         self.pub_status.publish(status)
         self.last = (ns, cmd, status)
