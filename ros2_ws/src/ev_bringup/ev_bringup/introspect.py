@@ -53,7 +53,7 @@ class Probe:
     sampling. Use as a context manager. rclpy's signal handlers are not installed, so Ctrl-C is a
     plain KeyboardInterrupt that the verb turns into a clean exit."""
 
-    def __init__(self, name: str, loopback: bool = True):
+    def __init__(self, name: str, loopback: bool = True, domain_id: int | None = None):
         if loopback:
             from .graph import LOOPBACK_ENV
             os.environ.update(LOOPBACK_ENV)
@@ -61,7 +61,7 @@ class Probe:
         from rclpy.signals import SignalHandlerOptions
         self._rclpy = rclpy
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(f'{name}_{os.getpid()}', context=self.context,
                                       start_parameter_services=False, enable_rosout=False)
         self.executor = None

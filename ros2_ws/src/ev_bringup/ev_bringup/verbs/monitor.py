@@ -170,7 +170,7 @@ class Dashboard:
             out.append('battery  no data yet')
         else:
             power = b.voltage * -b.current
-            state = 'discharging' if power > 0 else ('charging (regeneration)' if power < 0 else 'idle')
+            state = 'discharging' if power > 0 else ('charging: regeneration' if power < 0 else 'idle')
             out.append(f'battery  voltage {b.voltage:7.2f} V   current {b.current:8.2f} A   power {power / 1e3:8.3f} kW '
                        f'({state})   SOC {b.percentage:.5f}')
         # split and tracking
@@ -306,11 +306,11 @@ def main(args) -> int:
                 print('\n'.join(dash.lines(args.rate)))
                 return 0
             if not interactive:
-                while True:          # plain snapshots, one per period
+                while True:          # plain snapshots, one per period, separated by ---
                     t0 = time.monotonic()
                     dash.connect()
                     dash.sample()
-                    print('\n'.join(dash.lines(args.rate)) + '\n', flush=True)
+                    print('\n'.join(dash.lines(args.rate)) + '\n---', flush=True)
                     time.sleep(max(0.0, period - (time.monotonic() - t0)))
             with Terminal(sys.stdout, sys.stdin if sys.stdin.isatty() else None) as term:
                 next_t = time.monotonic()
