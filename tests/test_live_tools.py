@@ -226,7 +226,7 @@ def parse_screen(lines: list[str]) -> dict:
                                          'pmsm': [float(x) for x in m.group(4).split()],
                                          'inverter': [float(x) for x in m.group(5).split()],
                                          'loss': float(m.group(6))}
-        if (m := SIM_TIME.search(ln)):
+        if ln.startswith('ev monitor') and (m := SIM_TIME.search(ln)):
             out['sim'] = float(m.group(1))
         if (m := SOC.search(ln)):
             out['soc'] = float(m.group(1))
@@ -303,6 +303,17 @@ def test_monitor_in_a_pseudo_terminal(live):
         later = pump(lambda: (s := parse_screen(screen.display)).get('sim', 0) > first['sim'] + 1.0 and s,
                      60, 'sim time to advance')
         check_snapshot(later)
+        from ev_msgs_py import contract as C
+        if hasattr(C, 'DIAGNOSTICS'):      # the nodes publish diagnostics: one line per node with its level
+            nodes = [f'{NS}/{n}' for n in ('cycle_player', 'vcu', *(f'motor_{w}' for w in C.WHEELS),
+                                           'vehicle_sim', 'loss_accountant')]
+
+            def diag_lines():
+                rows = [ln.split() for ln in screen.display]
+                named = {r[1]: r[0] for r in rows if len(r) >= 2 and r[1] in nodes}
+                return named if len(named) == len(nodes) else None
+            levels = pump(diag_lines, 30, 'a diagnostics line for every node')
+            assert set(levels.values()) <= {'OK', 'WARN', 'ERROR', 'STALE'}, levels
         pump(lambda: time.monotonic() - t0 > 2.0, 10, 'two seconds of frames')
         rate = (raw.count(b'\x1b[H') - frames0) / (time.monotonic() - t0)
         text = '\n'.join(ln.rstrip() for ln in screen.display).rstrip()
@@ -369,3 +380,50 @@ def test_monitor_does_not_disturb_a_lockstep_run(domains, tmp_path):
     for k in ('duration_s', 'distance_m', 'mean_beta', 'tracking_rms_error_mps', 'tracking_max_error_mps',
               'traction_shortfall_energy_j', 'time_over_voltage_limit_s'):
         assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-12), k
+
+
+def test_dashboard_renders_known_messages_offline():
+    """The dashboard's numbers from messages built here: per-motor loss sums, battery power from
+    U * -I, energies in kJ, diagnostics per node (worst first seen as sent), sim time."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rosgraph_msgs.msg import Clock
+
+    from ev_bringup.verbs.monitor import Dashboard
+    from ev_msgs_py import contract as C
+    from ev_msgs_py.convert import battery_state, labelled, summary_array, time_msg
+    dash = Dashboard(None, 'car')
+    assert dash.topics['motor_fl'] == '/car/motors/fl/state' and dash.topics['diagnostics'] == '/car/diagnostics'
+    ns = 12_300_000_000
+    for i, w in enumerate(C.WHEELS):
+        vals = dict.fromkeys(C.MOTOR_FIELDS, 0.0)
+        vals.update(torque_nm=10.0 * (i + 1), speed_radps=30.0, pmsm_copper_w=1.0 + i, pmsm_iron_w=2.0,
+                    pmsm_friction_w=0.5, inverter_conduction_w=0.25, inverter_dead_time_w=0.125,
+                    inverter_switching_w=3.0, efficiency=0.9, available=1.0)
+        dash.ingest(f'motor_{w}', [labelled(ns, C.MOTOR_FIELDS, [vals[k] for k in C.MOTOR_FIELDS])])
+    dash.ingest('battery', [battery_state(ns, 50.0, 20.0, 0.8, 60.0)])
+    vcu = dict.fromkeys(C.VCU_FIELDS, 0.0)
+    vcu.update(beta=0.25, speed_mps=5.0, speed_reference_mps=5.01, tracking_error_mps=0.01)
+    dash.ingest('vcu', [labelled(ns, C.VCU_FIELDS, [vcu[k] for k in C.VCU_FIELDS])])
+    dash.ingest('clock', [Clock(clock=time_msg(ns))])
+    dash.ingest('summary', [summary_array(12_000_000_000, 'loss_accountant',
+                                          {'energy_j': {'total_loss': 12345.0, 'pmsm_copper': 1000.0}}, False)])
+    text = dash.lines(5.0)
+    s = parse_screen(text)
+    print('\n' + '\n'.join(text))
+    assert s['sim'] == 12.3
+    assert [s['motors'][w]['torque'] for w in C.WHEELS] == [10.0, 20.0, 30.0, 40.0]
+    assert [s['motors'][w]['loss'] for w in C.WHEELS] == [6.9, 7.9, 8.9, 9.9]
+    assert s['all_torque'] == 100.0
+    assert s['battery'] == {'V': 50.0, 'A': -20.0, 'kW': 1.0} and s['soc'] == 0.8
+    assert s['total_loss_kj'] == 12.345
+    assert any('beta  0.250' in ln for ln in text) and any('error +0.0100 m/s' in ln for ln in text)
+    assert 'diagnostics  no diagnostics yet' in text
+    st = [DiagnosticStatus(level=DiagnosticStatus.OK, name='/car/motor_fl', message='ok'),
+          DiagnosticStatus(level=DiagnosticStatus.WARN, name='/car/vcu', message='torque limit binding')]
+    dash.ingest('diagnostics', [DiagnosticArray(status=[x]) for x in st])
+    dash.ingest('diagnostics', [DiagnosticArray(status=[DiagnosticStatus(
+        level=DiagnosticStatus.ERROR, name='/car/motor_fl', message='stale')])])
+    text = dash.lines(5.0)
+    i = text.index('diagnostics')
+    assert [ln.split() for ln in text[i + 1:]] == [['ERROR', '/car/motor_fl', 'stale'],
+                                                   ['WARN', '/car/vcu', 'torque', 'limit', 'binding']]

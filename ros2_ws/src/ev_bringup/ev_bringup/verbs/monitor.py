@@ -78,17 +78,24 @@ class Dashboard:
     def sample(self):
         from ..introspect import take_all
         for key, sub in self.subs.items():
-            msgs = take_all(sub, limit=self.depth.get(key, 1) + 1)
-            if not msgs:
-                continue
-            self.taken += len(msgs)
-            self.latest[key] = msgs[-1]
-            if key == 'diagnostics':
-                for arr in msgs:
-                    for st in arr.status:
-                        lvl = st.level
-                        lvl = lvl[0] if isinstance(lvl, (bytes, bytearray)) and lvl else int(lvl or 0)
-                        self.diag[st.name] = (lvl, st.message)
+            self.ingest(key, take_all(sub, limit=self.depth.get(key, 1) + 1))
+        self.tick()
+
+    def ingest(self, key: str, msgs: list):
+        """The messages just taken from topic ``key`` (oldest first)."""
+        if not msgs:
+            return
+        self.taken += len(msgs)
+        self.latest[key] = msgs[-1]
+        if key == 'diagnostics':
+            for arr in msgs:
+                for st in arr.status:
+                    lvl = st.level
+                    lvl = lvl[0] if isinstance(lvl, (bytes, bytearray)) and lvl else int(lvl or 0)
+                    self.diag[st.name] = (lvl, st.message)
+
+    def tick(self):
+        """Sim seconds per wall second, over about one wall second."""
         t = self.sim_time()
         now = time.monotonic()
         if t is not None:
