@@ -9,7 +9,9 @@ hwfet.csv sha256 c244d5c3942bcc404d44b643dc0359131176f6d3aaecfcd78a8d7cf391b29f1
 """
 from __future__ import annotations
 
+import difflib
 import math
+import warnings
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -58,80 +60,182 @@ class Cycle:
                      np.interp(t, self.time_s, self.grade))
 
 
-def _parse_csv(path: Path, max_gap_s: float | None) -> Cycle:
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise CycleError(f'{path}: cycle file not found') from None
-    except OSError as exc:
-        raise CycleError(f'{path}: cannot read cycle file: {exc.strerror}') from None
-    try:
-        text = raw.decode('utf-8-sig')
-    except UnicodeDecodeError as exc:
-        raise CycleError(f'{path}: not a UTF-8 text file (byte {exc.start})') from None
-    lines = text.splitlines()
-    first = next((i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith('#')), None)
-    if first is None:
-        raise CycleError(f'{path}: empty cycle file (expected a header: time_s,speed_mps[,grade])')
-    header = [h.strip().lower() for h in lines[first].split(',')]
+def _check_max_gap(max_gap_s: float | None) -> None:
+    if max_gap_s is not None and not (isinstance(max_gap_s, (int, float)) and not isinstance(max_gap_s, bool)
+                                      and math.isfinite(max_gap_s) and max_gap_s > 0):
+        raise CycleError(f'max_gap_s must be a positive number of seconds or None, got {max_gap_s!r}')
+
+
+def _strip(line: str) -> str:
+    """The data part of a line: everything before '#', without surrounding blanks."""
+    return line.split('#', 1)[0].strip()
+
+
+def _closest(name: str, candidates) -> str | None:
+    hit = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.6)
+    return hit[0] if hit else None
+
+
+def _columns(path: Path, lineno: int, header_line: str) -> tuple[list[str], int, int, int | None]:
+    """Column names of the header and the indices of time, speed and (optional) grade."""
+    header = [h.strip().lower() for h in _strip(header_line).split(',')]
+    shown = _strip(header_line)
+    seen: dict[str, int] = {}
+    for j, h in enumerate(header):
+        if h in seen and h:
+            raise CycleError(f"{path}:{lineno}: column {j + 1} '{h}': duplicate column name "
+                             f"(also column {seen[h] + 1})")
+        seen[h] = j
+    known = TIME_COLUMNS + SPEED_COLUMNS + GRADE_COLUMNS
+    unknown = [(j, h) for j, h in enumerate(header) if h not in known]
 
     def col(names, required):
         for n in names:
             if n in header:
                 return header.index(n)
+        # a close miss among the unknown columns is a misspelling, not an extra column
+        for j, h in unknown:
+            guess = _closest(h, names)
+            if guess is not None and required:
+                raise CycleError(f"{path}:{lineno}: missing column '{names[0]}' (header is {shown!r}; "
+                                 f"column {j + 1} '{h}': did you mean '{guess}'?)")
+            if guess is not None:
+                raise CycleError(f"{path}:{lineno}: column {j + 1} '{h}': unknown column; did you mean "
+                                 f"'{guess}'? (header is {shown!r})")
         if required:
-            raise CycleError(f"{path}:{first + 1}: missing column '{names[0]}' (header is "
-                             f"{lines[first].strip()!r}; expected time_s,speed_mps[,grade])")
+            raise CycleError(f"{path}:{lineno}: missing column '{names[0]}' (header is {shown!r}; "
+                             f"expected time_s,speed_mps[,grade])")
         return None
 
-    it, iv, ig = col(TIME_COLUMNS, True), col(SPEED_COLUMNS, True), col(GRADE_COLUMNS, False)
-    body = [(i, ln) for i, ln in enumerate(lines[first + 1:], start=first + 2)
-            if ln.strip() and not ln.lstrip().startswith('#')]
-    if len(body) < 2:
-        raise CycleError(f'{path}:{first + 1}: needs at least two data rows after the header, found {len(body)}')
-    # Fast path: numpy parses the whole block; on any failure fall back to a line-exact scan.
-    ncol = len(header)
+    return header, col(TIME_COLUMNS, True), col(SPEED_COLUMNS, True), col(GRADE_COLUMNS, False)
+
+
+def _read_text(path: Path) -> str:
     try:
-        data = np.array([ln.split(',') for _, ln in body], dtype=float)
-        if data.ndim != 2 or data.shape[1] != ncol:
-            raise ValueError
-    except ValueError:
-        data = None
-    if data is None:
-        rows = []
-        for lineno, ln in body:
-            cells = ln.split(',')
-            if len(cells) != ncol:
-                raise CycleError(f'{path}:{lineno}: expected {ncol} cells, found {len(cells)}')
-            row = []
-            for name, cell in zip(header, cells):
-                try:
-                    row.append(float(cell))
-                except ValueError:
-                    raise CycleError(f"{path}:{lineno}: column '{name}': not a number: {cell.strip()!r}") from None
-            rows.append(row)
-        data = np.array(rows, dtype=float)
-    linenos = np.array([i for i, _ in body])
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise CycleError(f'{path}: cycle file not found') from None
+    except IsADirectoryError:
+        raise CycleError(f'{path}: is a directory, not a cycle file') from None
+    except OSError as exc:
+        raise CycleError(f'{path}: cannot read cycle file: {exc.strerror or exc}') from None
+    try:
+        text = raw.decode('utf-8-sig')
+    except UnicodeDecodeError as exc:
+        lineno = raw.count(b'\n', 0, exc.start) + 1      # the 1-based line of the offending byte
+        raise CycleError(f'{path}:{lineno}: not a UTF-8 text file '
+                         f'(byte {exc.start})') from None
+    return text.replace('\r\n', '\n').replace('\r', '\n')   # universal newlines, as open() reads
+
+
+def _header(path: Path, text: str) -> tuple[int, str, int]:
+    """(1-based line of the header, the header line, offset of the first body character)."""
+    pos, lineno = 0, 1
+    while pos < len(text):
+        end = text.find('\n', pos)
+        end = len(text) if end < 0 else end
+        line = text[pos:end]
+        if _strip(line):
+            return lineno, line, end + 1
+        pos, lineno = end + 1, lineno + 1
+    raise CycleError(f'{path}: empty cycle file (expected a header: time_s,speed_mps[,grade])')
+
+
+def _data_lines(body: str, first: int) -> list[tuple[int, str]]:
+    """(1-based line, text) of every data line of the body; ``first`` is the header's line."""
+    return [(i, ln) for i, ln in enumerate(body.split('\n'), start=first + 1) if _strip(ln)]
+
+
+def _scan(path: Path, rows: list[tuple[int, str]], header: list[str]) -> np.ndarray:
+    """Line-exact parse: the first bad line and cell raise; otherwise the data as floats."""
+    ncol = len(header)
+    out = np.empty((len(rows), ncol))
+    for r, (lineno, ln) in enumerate(rows):
+        cells = _strip(ln).split(',')
+        if len(cells) != ncol:
+            raise CycleError(f'{path}:{lineno}: expected {ncol} cells, found {len(cells)}')
+        for j, (name, cell) in enumerate(zip(header, cells)):
+            try:
+                out[r, j] = float(cell)
+            except ValueError:
+                raise CycleError(f"{path}:{lineno}: column '{name}': not a number: {cell.strip()!r}") from None
+    return out
+
+
+def _fast(path: Path) -> tuple[int, str, np.ndarray] | None:
+    """numpy's C reader (np.loadtxt: about 0.25 s and the array's memory per 1e6 rows) straight
+    from the file; it skips empty lines and '#' comments like the line-exact scan. None if it
+    refuses anything: the scan then finds and names the line."""
+    try:
+        with open(path, encoding='utf-8-sig', newline=None) as f:     # universal newlines
+            lineno = 0
+            for line in iter(f.readline, ''):
+                lineno += 1
+                if _strip(line):
+                    break
+            else:
+                return None
+            with warnings.catch_warnings():
+                warnings.simplefilter('ignore')
+                data = np.loadtxt(f, delimiter=',', comments='#', dtype=float, ndmin=2)
+        return lineno, line.rstrip('\n'), data
+    except Exception:                  # noqa: BLE001 - any refusal: the exact scan names the line
+        return None
+
+
+def _parse_csv(path: Path, max_gap_s: float | None) -> Cycle:
+    _check_max_gap(max_gap_s)
+    fast = _fast(path)
+    if fast is not None:
+        first, header_line, data = fast
+        header, it, iv, ig = _columns(path, first, header_line)
+    if fast is None or data.shape[1] != len(header):
+        text = _read_text(path)
+        first, header_line, start = _header(path, text)
+        header, it, iv, ig = _columns(path, first, header_line)
+        data = _scan(path, _data_lines(text[start:], first), header)
+    if len(data) < 2:
+        raise CycleError(f'{path}:{first}: needs at least two data rows after the header, found {len(data)}')
+
+    def line(k: int) -> int:
+        """1-based line of data row k (the file is read again: only on an error)."""
+        text = _read_text(path)
+        _, _, start = _header(path, text)
+        return _data_lines(text[start:], first)[k][0]
+
+    with np.errstate(over='ignore', invalid='ignore'):     # inf differences of huge times are checked
+        return _checked(path, data, header, it, iv, ig, max_gap_s, line)
+
+
+def _checked(path, data, header, it, iv, ig, max_gap_s, line) -> Cycle:
     t, v = data[:, it], data[:, iv]
     g = data[:, ig] if ig is not None else np.zeros_like(t)
     for name, arr in ((header[it], t), (header[iv], v), ('grade', g)):
         bad = ~np.isfinite(arr)
         if bad.any():
             k = int(np.argmax(bad))
-            raise CycleError(f"{path}:{linenos[k]}: column '{name}': value must be finite, got {float(arr[k])!r}")
+            raise CycleError(f"{path}:{line(k)}: column '{name}': value must be finite, got {float(arr[k])!r}")
     if (v < 0).any():
         k = int(np.argmax(v < 0))
-        raise CycleError(f"{path}:{linenos[k]}: column '{header[iv]}': speed must be >= 0, got {float(v[k])!r}")
+        raise CycleError(f"{path}:{line(k)}: column '{header[iv]}': speed must be >= 0, got {float(v[k])!r}")
     dtv = np.diff(t)
     if (dtv <= 0).any():
         k = int(np.argmax(dtv <= 0)) + 1
-        raise CycleError(f"{path}:{linenos[k]}: column '{header[it]}': time must increase strictly "
+        raise CycleError(f"{path}:{line(k)}: column '{header[it]}': time must increase strictly "
                          f"({float(t[k - 1])!r} then {float(t[k])!r})")
     if max_gap_s is not None and (dtv > max_gap_s).any():
         k = int(np.argmax(dtv > max_gap_s)) + 1
-        raise CycleError(f"{path}:{linenos[k]}: column '{header[it]}': gap of {dtv[k - 1]:g} s "
+        raise CycleError(f"{path}:{line(k)}: column '{header[it]}': gap of {dtv[k - 1]:g} s "
                          f"exceeds the limit of {max_gap_s:g} s")
-    return Cycle(path.stem, t - t[0], v, g)
+    t_rel = t - t[0]
+    if not np.isfinite(t_rel[-1]):
+        raise CycleError(f"{path}:{line(len(t) - 1)}: column '{header[it]}': time span from "
+                         f"{float(t[0])!r} to {float(t[-1])!r} is too large")
+    if (np.diff(t_rel) <= 0).any():    # distinct times that collapse when counted from the start
+        k = int(np.argmax(np.diff(t_rel) <= 0)) + 1
+        raise CycleError(f"{path}:{line(k)}: column '{header[it]}': time step too small for the magnitude "
+                         f"of the times ({float(t[k - 1])!r} then {float(t[k])!r})")
+    return Cycle(path.stem, t_rel, v, g)
 
 
 def nedc() -> Cycle:
@@ -166,5 +270,7 @@ def load_cycle(name_or_path: str | Path, *, max_gap_s: float | None = DEFAULT_MA
         return Cycle(text.lower(), cyc.time_s, cyc.speed_mps, cyc.grade)
     path = Path(text)
     if not path.suffix and '/' not in text:
-        raise CycleError(f"unknown cycle '{text}' (built-in: {', '.join(BUILTIN)}; or a path to a CSV file)")
+        guess = _closest(text.lower(), BUILTIN)
+        hint = f"; did you mean '{guess}'?" if guess else ''
+        raise CycleError(f"unknown cycle '{text}' (built-in: {', '.join(BUILTIN)}; or a path to a CSV file{hint})")
     return _parse_csv(path, max_gap_s)

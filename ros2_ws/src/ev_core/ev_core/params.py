@@ -8,6 +8,7 @@ line, the key and the allowed range.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from dataclasses import dataclass
 from importlib import resources
@@ -43,6 +44,14 @@ class Field:
 
     def check(self, value: Any) -> Any:
         """Return the value converted to its kind, or raise ValueError with the reason."""
+        try:
+            return self._check(value)
+        except ValueError:
+            text = repr(value)
+            text = text if len(text) <= 60 else f'{text[:40]}...({len(text)} characters)'
+            raise ValueError(f'expected {self.range_text()}, got {text}') from None
+
+    def _check(self, value: Any) -> Any:
         if self.kind == 'str':
             if not isinstance(value, str) or not value:
                 raise ValueError(f'expected {self.range_text()}, got {value!r}')
@@ -50,13 +59,16 @@ class Field:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f'expected {self.range_text()}, got {value!r}')
         if self.kind == 'int':
-            if isinstance(value, float) and not value.is_integer():
+            if isinstance(value, float) and not value.is_integer():   # also nan, inf
                 raise ValueError(f'expected {self.range_text()}, got {value!r}')
-            value = int(value)
+            value = int(value)          # a huge int stays exact and is compared exactly below
         else:
-            value = float(value)
-        if not math.isfinite(value):
-            raise ValueError(f'expected {self.range_text()}, got {value!r}')
+            try:
+                value = float(value)
+            except OverflowError:       # an int beyond the float range
+                raise ValueError(f'expected {self.range_text()}, got {value!r}') from None
+            if not math.isfinite(value):
+                raise ValueError(f'expected {self.range_text()}, got {value!r}')
         if self.lo is not None and (value < self.lo or (self.lo_open and value == self.lo)):
             raise ValueError(f'expected {self.range_text()}, got {value!r}')
         if self.hi is not None and (value > self.hi or (self.hi_open and value == self.hi)):
@@ -177,43 +189,101 @@ def config_dir() -> Path:
     return Path(str(resources.files('ev_core') / 'config'))
 
 
-def _line_map(text: str, section: str) -> dict[str, int]:
-    """Map keys of ``section`` to 1-based line numbers, from the YAML node tree."""
-    lines: dict[str, int] = {}
+def closest(name: Any, candidates) -> str | None:
+    """The candidate most like ``name`` (a misspelling), or None."""
+    hit = difflib.get_close_matches(str(name), [str(c) for c in candidates], n=1, cutoff=0.6)
+    return hit[0] if hit else None
+
+
+def _did_you_mean(name: Any, candidates) -> str:
+    guess = closest(name, candidates)
+    return f"did you mean '{guess}'? " if guess else ''
+
+
+@dataclass
+class _Layout:
+    """Where things are in a YAML file (1-based lines), from its node tree."""
+    top: dict[str, int] = dataclasses.field(default_factory=dict)          # top-level keys
+    keys: dict[str, int] = dataclasses.field(default_factory=dict)         # keys of the section
+    section: int | None = None                                             # the section's own key
+    duplicate: tuple[str, int, int] | None = None                          # (dotted key, line, first line)
+
+
+def _layout(text: str, section: str) -> _Layout:
+    out = _Layout()
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError:
-        return lines
+        return out
+    seen: set[int] = set()           # aliased nodes are walked once (no exponential 'billion laughs')
 
-    def walk(node: Any, inside: bool) -> None:
-        if not isinstance(node, yaml.MappingNode):
+    def walk(node: Any, path: tuple[str, ...], inside: bool) -> None:
+        if not isinstance(node, yaml.MappingNode) or id(node) in seen:
             return
+        seen.add(id(node))
+        first: dict[str, int] = {}
         for key_node, value_node in node.value:
-            key = getattr(key_node, 'value', None)
+            key = str(getattr(key_node, 'value', ''))
+            line = key_node.start_mark.line + 1
+            if key in first and out.duplicate is None:
+                out.duplicate = ('.'.join(path[-1:] + (key,)) if inside else key, line, first[key])
+            first.setdefault(key, line)
+            if not path:
+                out.top.setdefault(key, line)
             if inside:
-                lines.setdefault(str(key), key_node.start_mark.line + 1)
-            if key == section and isinstance(value_node, yaml.MappingNode):
-                lines.setdefault('__section__', key_node.start_mark.line + 1)
-                walk(value_node, True)
-            elif not inside:
-                walk(value_node, False)
+                out.keys.setdefault(key, line)
+            elif key == section and len(path) >= 1 and path[-1] == 'ros__parameters':
+                out.section = out.section or line
+                walk(value_node, path + (key,), True)
+            else:
+                walk(value_node, path + (key,), False)
 
-    walk(root, False)
-    return lines
+    walk(root, (), False)
+    return out
 
 
 def _section_values(doc: Any, section: str) -> Mapping[str, Any] | None:
-    """Find ``section`` under ``<node>: ros__parameters:`` or at top level."""
+    """``section`` under ``<node>: ros__parameters:``, or None."""
     if not isinstance(doc, Mapping):
         return None
-    if section in doc and isinstance(doc[section], Mapping):
-        return doc[section]
     for value in doc.values():
-        if isinstance(value, Mapping):
-            params = value.get('ros__parameters', value)
-            if isinstance(params, Mapping) and isinstance(params.get(section), Mapping):
-                return params[section]
+        if isinstance(value, Mapping) and isinstance(value.get('ros__parameters'), Mapping):
+            found = value['ros__parameters'].get(section)
+            if isinstance(found, Mapping):
+                return found
     return None
+
+
+def _find_section(doc: Any, section: str, path: Path, layout: _Layout) -> Mapping[str, Any]:
+    """The section's values; a ParameterError names the file and line if the file has another form."""
+    form = f"expected '/**:' then 'ros__parameters:' then '{section}:' with one key per line"
+    if doc is None:
+        raise ParameterError(f'{path}: empty parameter file ({form})')
+    if not isinstance(doc, Mapping):
+        raise ParameterError(f'{path}:1: not a ROS 2 parameter file: the top level is a '
+                             f'{type(doc).__name__}, not a mapping ({form})')
+    nodes = [v['ros__parameters'] for v in doc.values()
+             if isinstance(v, Mapping) and 'ros__parameters' in v]
+    if not nodes:
+        key = next(iter(doc), None)
+        line = f':{layout.top[str(key)]}' if str(key) in layout.top else ''
+        raise ParameterError(f"{path}{line}: not a ROS 2 parameter file: no '<node>: ros__parameters:' "
+                             f"(top-level keys: {', '.join(map(str, doc))}; {form})")
+    found: list[str] = []
+    for params in nodes:
+        if isinstance(params, Mapping):
+            if section in params:
+                values = params[section]
+                if not isinstance(values, Mapping):
+                    line = f':{layout.section}' if layout.section else ''
+                    raise ParameterError(f"{path}{line}: '{section}' must be a mapping of keys to values, "
+                                         f"got {values!r} ({form})")
+                return values
+            found.extend(map(str, params))
+    guess = closest(section, found)
+    hint = f"; is '{guess}' a misspelling of '{section}'?" if guess else ''
+    raise ParameterError(f"{path}: no '{section}' section (expected '/**: ros__parameters: {section}: ...'; "
+                         f"found: {', '.join(found) or 'nothing'}{hint})")
 
 
 def build(section: str, values: Mapping[str, Any], *, source: str = '<dict>',
@@ -222,14 +292,20 @@ def build(section: str, values: Mapping[str, Any], *, source: str = '<dict>',
 
     Keys not given keep their defaults when ``partial``; unknown keys are an error.
     """
+    if section not in SCHEMAS:
+        raise ParameterError(f"{source}: unknown parameter section '{section}' "
+                             f"({_did_you_mean(section, SCHEMAS)}sections: {', '.join(SCHEMAS)})")
     cls, schema = SCHEMAS[section]
     lines = lines or {}
+    if not isinstance(values, Mapping):
+        raise ParameterError(f"{source}: '{section}' must be a mapping of keys to values, got {values!r}")
     kwargs: dict[str, Any] = {}
     for key, value in values.items():
-        where = f'{source}:{lines[key]}' if key in lines else source
+        where = f'{source}:{lines[str(key)]}' if str(key) in lines else source
         if key not in schema:
             allowed = ', '.join(sorted(schema))
-            raise ParameterError(f"{where}: unknown key '{section}.{key}' (allowed keys: {allowed})")
+            raise ParameterError(f"{where}: unknown key '{section}.{key}' "
+                                 f"({_did_you_mean(key, schema)}allowed keys: {allowed})")
         try:
             kwargs[key] = schema[key].check(value)
         except ValueError as exc:
@@ -255,11 +331,17 @@ def load_section(path: str | Path, section: str) -> Any:
     except yaml.YAMLError as exc:
         mark = getattr(exc, 'problem_mark', None)
         line = f':{mark.line + 1}' if mark is not None else ''
-        raise ParameterError(f'{path}{line}: invalid YAML: {getattr(exc, "problem", exc)}') from None
-    values = _section_values(doc, section)
-    if values is None:
-        raise ParameterError(f"{path}: no '{section}' section (expected '/**: ros__parameters: {section}: ...')")
-    return build(section, values, source=str(path), lines=_line_map(text, section))
+        problem = str(getattr(exc, 'problem', None) or exc).removeprefix('but ')
+        context = getattr(exc, 'context', None)
+        context = f' ({context})' if context else ''
+        raise ParameterError(f'{path}{line}: invalid YAML: {problem}{context}') from None
+    layout = _layout(text, section)
+    if layout.duplicate is not None:
+        key, line, first = layout.duplicate
+        raise ParameterError(f"{path}:{line}: duplicate key '{key}' (first at line {first}; "
+                             f"YAML would silently keep the last)")
+    values = _find_section(doc, section, path, layout)
+    return build(section, values, source=str(path), lines=layout.keys)
 
 
 def resolve_file(name_or_path: str | Path, default_section: str) -> Path:
@@ -271,7 +353,8 @@ def resolve_file(name_or_path: str | Path, default_section: str) -> Path:
             return builtin
         known = sorted(p.stem for p in config_dir().glob('*.yaml')
                        if _section_values(yaml.safe_load(p.read_text()), default_section) is not None)
-        raise ParameterError(f"unknown {default_section} '{text}' (built-in: {', '.join(known)}; or give a path to a .yaml file)")
+        raise ParameterError(f"unknown {default_section} '{text}' (built-in: {', '.join(known)}; "
+                             f"{_did_you_mean(text, known)}or give a path to a .yaml file)")
     return Path(text)
 
 
