@@ -343,7 +343,9 @@ class ClockWatch:
                                           QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
             self.ex = SingleThreadedExecutor(context=self.ctx)
             self.ex.add_node(self.node)
-            threading.Thread(target=self._spin, daemon=True).start()
+            self.stop = threading.Event()
+            self.thread = threading.Thread(target=self._spin, daemon=True)
+            self.thread.start()
         except Exception:              # progress only: the run goes on without it
             self.close()
 
@@ -352,8 +354,8 @@ class ClockWatch:
 
     def _spin(self):
         try:
-            while self.ctx is not None and self.ctx.ok():
-                self.ex.spin_once(timeout_sec=0.1)
+            while not self.stop.is_set():
+                self.ex.spin_once(timeout_sec=0.05)
         except Exception:
             pass
 
@@ -362,8 +364,20 @@ class ClockWatch:
         return None if self.ns is None else self.ns / 1e9
 
     def close(self):
+        """Stop the spin thread first, then the executor, node and context (in that order: a
+        context shut down under a spinning executor aborts the process)."""
         ctx, self.ctx = self.ctx, None
-        if ctx is not None and ctx.ok():
+        if ctx is None:
+            return
+        if getattr(self, 'thread', None) is not None:
+            self.stop.set()
+            self.thread.join(timeout=2.0)
+        for step in (lambda: self.ex.shutdown(), lambda: self.node.destroy_node()):
+            try:
+                step()
+            except Exception:
+                pass
+        if ctx.ok():
             import rclpy
             rclpy.shutdown(context=ctx)
 
@@ -387,6 +401,9 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
         try:
             specs = graph_spec(o)
             watch = ClockWatch(o.namespace)
+            extra = specs[0].params.get('extra_subscribers')
+            if extra and 'clock' in extra and watch.ctx is not None:
+                extra.append('clock')       # the watch's own clock subscriber does not count
             for spec in specs:
                 if flag.signum:
                     break

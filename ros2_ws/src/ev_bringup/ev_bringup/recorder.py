@@ -33,8 +33,9 @@ DIAGNOSTICS = 'diagnostics'
 DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
 # Every topic of the graph (relative names) and its type.
 GRAPH_TOPICS = {**C.TOPIC_TYPES, DIAGNOSTICS: DIAGNOSTICS_TYPE}
-# Topics with one message per lockstep step; the rest are latched or periodic.
-STEP_TOPICS = tuple(t for t in C.TOPIC_TYPES if t not in (C.SUMMARY, C.CYCLE_EVENT))
+# Topics with one message per lockstep step (reliable, keep-all); the rest are latched or periodic.
+STEP_TOPICS = (C.CLOCK, C.REFERENCE, C.COMMAND, C.VCU_STATUS, C.JOINT_STATES, C.ODOM, C.BATTERY,
+               *(C.motor_state_topic(w) for w in C.WHEELS), *(C.motor_joint_topic(w) for w in C.WHEELS))
 # Step topics stamped t_k+1 (the plant's state after step k); the others carry t_k.
 NEXT_STAMPED = (C.ODOM, C.JOINT_STATES, C.BATTERY)
 STORAGES = ('mcap', 'sqlite3')
@@ -135,20 +136,41 @@ class BagRecorder(Node):
         self.final_summary = False
         self.done_future = Future()
         self.closed = False
-        for t in self.topics:
-            typ = GRAPH_TOPICS[t]
-            if t in STEP_TOPICS:
-                qos = C.STEP_QOS
-            elif t in (C.SUMMARY, C.CYCLE_EVENT):
-                qos = LATCHED_SUB_QOS
-            else:
-                qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
-            self.create_subscription(message_class(typ), t, lambda data, t=t: self.on_message(t, data), qos, raw=True)
+        # A topic is subscribed once its publisher is discovered (as ros2 bag record does). The
+        # cycle player waits for the step-topic subscriptions before step 0, so by then this node
+        # knows every step publisher and no step message is lost.
+        self.unsubscribed = list(self.topics)
+        self.discover()
+        self.discovery_timer = self.create_timer(0.05, self.discover)
         if C.CYCLE_EVENT not in self.topics and self.stop_at_end:   # the end is still needed
             from std_msgs.msg import Header
             self.create_subscription(Header, C.CYCLE_EVENT, lambda m: self.on_event(m.frame_id, m.stamp), LATCHED_SUB_QOS)
         self.timer = self.create_timer(0.2, self.check_end)
         self.get_logger().info(f'recording {len(self.topics)} topics to {path} ({storage})')
+
+    def subscribe(self, t: str):
+        """Step topics: reliable keep-all (contract.STEP_QOS). Others: keep-all, reliable and
+        transient-local only if every publisher offers it (rosbag2's adaptive QoS)."""
+        if t in STEP_TOPICS:
+            qos = C.STEP_QOS
+        else:
+            offered = [i.qos_profile for i in self.get_publishers_info_by_topic(self.resolved[t])]
+            reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+            latched = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        self.create_subscription(message_class(GRAPH_TOPICS[t]), t, lambda data, t=t: self.on_message(t, data),
+                                 qos, raw=True)
+
+    def discover(self):
+        for t in list(self.unsubscribed):
+            if self.count_publishers(self.resolved[t]) > 0:
+                self.unsubscribed.remove(t)
+                self.subscribe(t)
+        if not self.unsubscribed:
+            if hasattr(self, "discovery_timer"):
+                self.discovery_timer.cancel()
 
     # --- writing ------------------------------------------------------------------------------
     def connection(self, topic: str):
