@@ -2,6 +2,8 @@
 split (elrs, ass, fixed beta) within the motors' limits. One command per reference step."""
 from __future__ import annotations
 
+import dataclasses
+
 from rclpy.node import Node
 from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import JointState
@@ -11,7 +13,7 @@ from ev_core.split import parse_strategy
 from ev_msgs_py import contract as C
 from ev_msgs_py import convert as X
 from ev_msgs_py.node_main import run_node
-from ev_msgs_py.params_ros import declare_section, float_param
+from ev_msgs_py.params_ros import declare_section, float_param, tunable
 
 
 class VcuNode(Node):
@@ -28,12 +30,15 @@ class VcuNode(Node):
             strategy = f'beta={beta}'
         parse_strategy(strategy)
         gains = CL.DriverGains(
-            kp_nm_per_mps=float_param(self, 'kp_nm_per_mps', 150.0, 'PI proportional gain', 0.0, 1e6),
-            ki_nm_per_m=float_param(self, 'ki_nm_per_m', 30.0, 'PI integral gain', 0.0, 1e6),
-            integrator_limit_nm=float_param(self, 'integrator_limit_nm', 200.0, 'anti-windup clamp', 0.0, 1e6),
+            # the PI gains are tunable at runtime (ros2 param set), checked by check_gains
+            kp_nm_per_mps=float_param(self, 'kp_nm_per_mps', 150.0, 'PI proportional gain', 0.0, 1e6, read_only=False),
+            ki_nm_per_m=float_param(self, 'ki_nm_per_m', 30.0, 'PI integral gain', 0.0, 1e6, read_only=False),
+            integrator_limit_nm=float_param(self, 'integrator_limit_nm', 200.0, 'anti-windup clamp', 0.0, 1e6,
+                                            read_only=False),
             feedforward=self.declare_parameter('feedforward', True, ParameterDescriptor(
                 description='road-load feedforward on', read_only=True)).value)
         self.core = CL.Vcu(vehicle, front, rear, inverter, strategy, gains)
+        tunable(self, ('kp_nm_per_mps', 'ki_nm_per_m', 'integrator_limit_nm'), self.set_gains, self.check_gains)
         self.radius_m = vehicle.wheel_radius_m
         self.refs: dict[int, list[float]] = {}
         self.odom: dict[int, float] = {}
@@ -43,6 +48,20 @@ class VcuNode(Node):
         self.pub_status = self.create_publisher(JointState, C.VCU_STATUS, C.STEP_QOS)
         self.create_subscription(JointState, C.REFERENCE, self.on_reference, C.STEP_QOS)
         self.create_subscription(JointState, C.JOINT_STATES, self.on_wheels, C.STEP_QOS)
+
+    @staticmethod
+    def check_gains(g) -> str | None:
+        """Cross-field rule of a runtime gain change (each value is already finite and in range)."""
+        if g['ki_nm_per_m'] > 0.0 and g['integrator_limit_nm'] == 0.0:
+            return (f"ki_nm_per_m = {g['ki_nm_per_m']:g} has no effect with integrator_limit_nm = 0 "
+                    f"(set ki_nm_per_m to 0 too, or the limit above 0)")
+        return None
+
+    def set_gains(self, new: dict) -> None:
+        """Apply accepted gains to the core from the next step; the integrator obeys a lower clamp at once."""
+        self.core.gains = dataclasses.replace(self.core.gains, **new)
+        lim = self.core.gains.integrator_limit_nm
+        self.core.integrator = min(max(self.core.integrator, -lim), lim)
 
     def on_reference(self, msg: JointState):
         ns = X.stamp_ns(msg.header.stamp)
