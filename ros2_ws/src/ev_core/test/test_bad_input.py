@@ -347,11 +347,7 @@ def test_yaml_is_loaded_safely_no_python_object_is_built(tmp_path):
     path = ros_file(tmp_path, f'      ra_ohm: !!python/object/apply:os.system ["touch {marker}"]\n')
     with pytest.raises(ParameterError, match='could not determine a constructor'):
         load_motor(path)
-    assert not marker.exists()
-    import ev_core.params as params_module
-    src = Path(params_module.__file__).read_text()
-    assert 'yaml.load(' not in src and 'UnsafeLoader' not in src and 'FullLoader' not in src
-    assert src.count('yaml.safe_load(') >= 2 and 'Loader=yaml.SafeLoader' in src
+    assert not marker.exists()                       # (tests/test_security.py scans the sources)
 
 
 @pytest.mark.parametrize('text, line, words', [
