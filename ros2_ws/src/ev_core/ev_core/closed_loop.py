@@ -30,6 +30,12 @@ from .params import BatteryParams, InverterParams, PmsmParams, VehicleParams
 from .split import ScalarElrs, parse_strategy, split_fixed
 
 N_WHEELS = 4
+# the labelled fields of a motor's state (ev_msgs_py.contract.MOTOR_FIELDS is this tuple)
+MOTOR_STATE_KEYS = ('torque_command_nm', 'torque_nm', 'speed_radps', 'torque_limit_nm',
+                    'pmsm_copper_w', 'pmsm_iron_w', 'pmsm_friction_w',
+                    'inverter_conduction_w', 'inverter_dead_time_w', 'inverter_switching_w',
+                    'output_w', 'dc_power_w', 'efficiency', 'current_pk_a', 'voltage_pk_v',
+                    'voltage_limit_exceeded', 'available')
 
 
 @dataclass(frozen=True)
@@ -52,6 +58,7 @@ class VcuOutput:
     tracking_error_mps: float
     integrator_nm: float
     feedforward_nm: float
+    available: tuple[bool, ...] = (True,) * 4
 
 
 class Vcu:
@@ -69,6 +76,15 @@ class Vcu:
         self.integrator = 0.0
         self.available = [True] * N_WHEELS
 
+    def mark_failed(self, index: int) -> None:
+        """Take drive ``index`` out of the split (latched); the feedforward then also covers
+        its open-circuit drag."""
+        self.available[index] = False
+
+    def failed_drag_nm(self, speed_radps: float) -> float:
+        return sum(d.open_circuit_drag_nm(speed_radps)
+                   for d, ok in zip(self.dt_train.drives, self.available) if not ok)
+
     def split(self, demand_nm: float, speed_radps: float) -> tuple[list[float], float]:
         if self.strategy == 'elrs':
             return self._elrs(demand_nm, speed_radps, self.available)
@@ -83,6 +99,8 @@ class Vcu:
         if g.feedforward:
             v_mean = 0.5 * (speed_mps + ref_next_mps)
             ff = float(veh.wheel_torque_nm(p, v_mean, (ref_next_mps - speed_mps) / dt_s, grade))
+            if not all(self.available):
+                ff -= self.failed_drag_nm(max(speed_mps, 0.0) / p.wheel_radius_m)
         stopped = ref_next_mps <= 0.0 and speed_mps <= 1e-9
         if stopped:
             self.integrator = 0.0
@@ -104,7 +122,7 @@ class Vcu:
         beta = front / delivered if delivered != 0.0 else math.nan
         brake = [friction / N_WHEELS] * N_WHEELS
         return VcuOutput(motor, brake, wheel, motor_demand, friction,
-                         unmet if motor_demand > 0 else 0.0, beta, err, self.integrator, ff)
+                         unmet if motor_demand > 0 else 0.0, beta, err, self.integrator, ff, tuple(self.available))
 
 
 class MotorSim:
@@ -320,10 +338,29 @@ def simulate(cycle: Cycle, vehicle: VehicleParams, battery: BatteryParams, front
     return acc.summary(final_soc=plant.soc), np.array(speeds)
 
 
-def vcu_fields(out: VcuOutput, speed_mps: float, ref_now_mps: float, dt_s: float) -> dict[str, float]:
+def vcu_fields(out: VcuOutput, speed_mps: float, ref_now_mps: float, dt_s: float,
+               loop_index: float = 0.0) -> dict[str, float]:
     """The VCU_FIELDS of the graph's vcu/status message."""
     return {'step_s': dt_s, 'speed_reference_mps': ref_now_mps, 'speed_mps': speed_mps,
             'tracking_error_mps': out.tracking_error_mps,
             'wheel_torque_nm': out.wheel_torque_nm, 'motor_demand_nm': out.motor_demand_nm,
             'friction_brake_nm': out.friction_brake_nm, 'unmet_nm': out.unmet_nm, 'beta': out.beta,
-            'integrator_nm': out.integrator_nm, 'feedforward_nm': out.feedforward_nm}
+            'integrator_nm': out.integrator_nm, 'feedforward_nm': out.feedforward_nm,
+            'loop_index': float(loop_index),
+            **{f'{w}_available': float(a) for w, a in zip(('fl', 'fr', 'rl', 'rr'), out.available)}}
+
+
+def failed_drive_state(drive: MotorDrive, speed_start_radps: float, speed_end_radps: float) -> dict[str, float]:
+    """MOTOR_FIELDS of a failed drive over a step: it delivers its open-circuit drag (taken at
+    the step-start speed, as the plant applies it) at the step-mean speed; that work is its loss
+    (iron and friction in their open-circuit proportion); no DC power."""
+    w0, w = speed_start_radps, 0.5 * (speed_start_radps + speed_end_radps)
+    t = drive.open_circuit_drag_nm(w0)
+    out = t * w
+    iron, fric = drive.open_circuit_loss_w(w0)
+    share = iron / (iron + fric) if iron + fric > 0 else 0.0
+    loss = -out
+    st = dict.fromkeys(MOTOR_STATE_KEYS, 0.0)
+    st.update(torque_nm=t, speed_radps=w, pmsm_iron_w=share * loss, pmsm_friction_w=loss - share * loss,
+              output_w=out, dc_power_w=0.0, available=0.0)
+    return st

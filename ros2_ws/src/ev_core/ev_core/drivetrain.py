@@ -116,6 +116,25 @@ class MotorDrive:
         return LossBreakdown(op.copper_w, op.iron_w, op.friction_w, il.conduction_w,
                              il.dead_time_w, il.switching_w, op.i_pk_a, op.v_pk_v)
 
+    # --- a failed (unpowered) drive ---------------------------------------------------------
+    def open_circuit_loss_w(self, speed_radps: float) -> tuple[float, float]:
+        """(iron W, friction W) of the drive spinning with its inverter off: no stator current,
+        the magnets' back-EMF e = w_e Psi_f drives the iron-loss branch, 1.5 e^2 / R_i(w_e)
+        (the small w_e L i_o term neglected), plus the bearing friction T_f |w|."""
+        m = self.motor
+        w = abs(float(speed_radps))
+        w_e = m.pole_pairs * w
+        e = w_e * m.psi_f_wb
+        return 1.5 * e * e / (m.ri0_ohm + m.ri_slope_ohm_s_per_rad * w_e), m.friction_torque_nm * w
+
+    def open_circuit_drag_nm(self, speed_radps: float) -> float:
+        """Output torque of the unpowered drive: its open-circuit loss as a drag (<= 0 forward)."""
+        w = float(speed_radps)
+        if w == 0.0:
+            return 0.0
+        iron, fric = self.open_circuit_loss_w(w)
+        return -math.copysign((iron + fric) / abs(w), w)
+
     # --- scalar versions for the control loop (pure Python, no numpy overhead) ------------
     def scalar_consts(self, speed_radps: float):
         m = self.motor

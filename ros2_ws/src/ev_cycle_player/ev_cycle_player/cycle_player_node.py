@@ -26,6 +26,7 @@ from ev_core.closed_loop import reference_points
 from ev_core.cycles import load_cycle
 from ev_msgs_py import contract as C
 from ev_msgs_py import convert as X
+from ev_msgs_py.diagnostics import Diagnostics
 from ev_msgs_py.node_main import run_node
 
 
@@ -81,7 +82,8 @@ class CyclePlayer(Node):
         self.pub_clock = self.create_publisher(Clock, C.CLOCK, C.CLOCK_QOS)
         self.pub_ref = self.create_publisher(X.JointState, C.REFERENCE, C.STEP_QOS)
         self.pub_event = self.create_publisher(Header, C.CYCLE_EVENT, C.LATCHED_QOS)
-        self.create_subscription(JointState, C.JOINT_STATES, self.on_plant_state, C.STEP_QOS)
+        self.diag = Diagnostics(self)
+        self.create_subscription(JointState, C.JOINT_STATES, self.diag.guard(self.on_plant_state, C.JOINT_STATES), C.STEP_QOS)
         self._clock_msg = Clock()
         self._ref = None
         self.t_start = time.monotonic()
@@ -139,13 +141,21 @@ class CyclePlayer(Node):
     def resend(self):
         if self.completed < self.k and self.k < self.total_steps:
             self.get_logger().warn(f'step {self.k} not complete after {self.step_timeout_s:g} s: sending it again')
+            self.diag.warn('re-sent', f'step {self.k} not complete after {self.step_timeout_s:g} s: re-sent')
             self.send(self.k)
 
     def on_plant_state(self, msg: JointState):
-        k_done = X.stamp_ns(msg.header.stamp) // self.dt_ns - 1
+        X.read_wheel_velocities(msg)
+        ns = X.stamp_ns(msg.header.stamp)
+        if ns % self.dt_ns:
+            raise X.ContractError(f'stamp {ns / X.NS:.4f} s is not on the {self.dt_s:g} s step grid')
+        k_done = ns // self.dt_ns - 1
+        if k_done > self.k:
+            raise X.ContractError(f'stamp {ns / X.NS:.3f} s is ahead of the step in flight ({self.stamp(self.k) / X.NS:.3f} s)')
         if k_done <= self.completed:
             return
         self.completed = k_done
+        self.diag.step(ns, self.diag_values)
         if k_done + 1 >= self.total_steps:
             self.finish()
         elif self.mode == 'lockstep' and k_done == self.k:
@@ -183,6 +193,12 @@ class CyclePlayer(Node):
             if t:
                 t.cancel()
         self.done_future.set_result(stats)
+
+    def diag_values(self) -> dict:
+        wall = time.monotonic() - self.t_run
+        sim = (self.completed + 1) * self.dt_s
+        return {'sim_time_s': sim, 'step': self.completed + 1, 'steps': self.total_steps, 'mode': self.mode,
+                'realtime_factor': sim / wall if wall > 0 else 0.0, 'cycle': self.cycle_name}
 
     def progress(self) -> tuple[float, float]:
         return (self.completed + 1) * self.dt_s, self.total_steps * self.dt_s

@@ -10,6 +10,8 @@ from sensor_msgs.msg import JointState
 from ev_core import closed_loop as CL
 from ev_msgs_py import contract as C
 from ev_msgs_py import convert as X
+from ev_msgs_py.convert import ContractError
+from ev_msgs_py.diagnostics import OK, Diagnostics, StepWindow
 from ev_msgs_py.node_main import run_node
 from ev_msgs_py.params_ros import declare_section, float_param
 
@@ -31,16 +33,19 @@ class MotorSimNode(Node):
         self.joint = C.WHEEL_JOINTS[self.index]
         self.speeds: dict[int, float] = {}
         self.commands: dict[int, float] = {}
+        self.steps: dict[int, float] = {}
         self.pending: tuple[int, int, float] | None = None     # (stamp, dt, start speed) of step in flight
         self.last_joint: tuple[int, JointState] | None = None
         self.last_state: tuple[int, JointState, int] | None = None
         self._joint = self._state = None          # the outgoing messages, refilled each step
+        self.window = StepWindow()
+        self.diag = Diagnostics(self)
         self.pub_joint = self.create_publisher(JointState, C.motor_joint_topic(self.wheel), C.STEP_QOS)
         self.pub_state = self.create_publisher(JointState, C.motor_state_topic(self.wheel), C.STEP_QOS)
-        self.create_subscription(JointState, C.COMMAND, self.on_command, C.STEP_QOS)
-        self.create_subscription(JointState, C.JOINT_STATES, self.on_joint_states, C.STEP_QOS)
-        self.create_subscription(JointState, C.REFERENCE, self.on_reference, C.STEP_QOS)
-        self.steps: dict[int, float] = {}
+        g = self.diag.guard
+        self.create_subscription(JointState, C.COMMAND, g(self.on_command, C.COMMAND), C.STEP_QOS)
+        self.create_subscription(JointState, C.JOINT_STATES, g(self.on_joint_states, C.JOINT_STATES), C.STEP_QOS)
+        self.create_subscription(JointState, C.REFERENCE, g(self.on_reference, C.REFERENCE), C.STEP_QOS)
 
     def on_command(self, msg: JointState):
         ns, motor, _ = X.read_command(msg)
@@ -49,15 +54,23 @@ class MotorSimNode(Node):
             if self.last_state and self.last_state[0] == ns:
                 self.pub_state.publish(self.last_state[1])
             return
+        self.window.check(ns, 'command')
+        if ns in self.commands:
+            self.diag.flag(OK, 'duplicate command', 'duplicate command ignored (first one kept)')
+            return
         self.commands[ns] = motor[self.index]
         self.try_respond(ns)
 
     def on_joint_states(self, msg: JointState):
         ns = X.stamp_ns(msg.header.stamp)
-        speed = msg.velocity[self.index]
-        self.speeds[ns] = speed
+        speed = X.read_wheel_velocities(msg)[self.index]
         if self.pending is None and self.last_state and self.last_state[2] == ns:
             self.pub_state.publish(self.last_state[1])          # repeated step: repeat
+            return
+        self.window.check(ns, 'joint_states')
+        if ns in self.speeds:
+            return
+        self.speeds[ns] = speed
         if self.pending and ns > self.pending[0]:
             k_ns, _, w0 = self.pending
             self.pending = None
@@ -66,11 +79,23 @@ class MotorSimNode(Node):
                                            frame_id=self.joint, msg=self._state)
             self.pub_state.publish(out)
             self.last_state = (k_ns, out, ns)
+            if st['voltage_limit_exceeded']:
+                self.diag.warn('voltage limit', f"stator voltage {st['voltage_pk_v']:.1f} V above the inverter limit "
+                                                f'{self.core.voltage_limit_v:.1f} V')
+            self.diag.step(k_ns, lambda: {'sim_time_s': k_ns / X.NS, 'torque_nm': st['torque_nm'],
+                                          'speed_radps': st['speed_radps'], 'torque_limit_nm': st['torque_limit_nm'],
+                                          'loss_w': st['dc_power_w'] - st['output_w'], 'efficiency': st['efficiency']})
         self.try_respond(ns)
 
     def on_reference(self, msg: JointState):
         ns = X.stamp_ns(msg.header.stamp)
-        self.steps[ns] = X.read_labelled(msg, C.REFERENCE_FIELDS)[2]
+        if self.last_joint and ns <= self.last_joint[0]:
+            return                                               # a repeat, or older
+        self.window.check(ns, 'reference')
+        dt = X.read_labelled(msg, C.REFERENCE_FIELDS)[2]
+        if not dt > 0.0:
+            raise ContractError(f'step_s = {dt} must be > 0')
+        self.steps.setdefault(ns, dt)
         self.try_respond(ns)
 
     def try_respond(self, ns: int):
@@ -83,11 +108,13 @@ class MotorSimNode(Node):
             for k in [k for k in d if k < ns]:
                 del d[k]
         mean = self.core.respond(cmd, w0, dt)
+        if self.core.command != cmd:
+            self.diag.warn('torque limit', f'torque command {cmd:.1f} N m clamped to {self.core.command:.1f} N m')
         out = self._joint = X.motor_joint(ns, self.joint, self.core.angle_rad, w0, mean, msg=self._joint)
         self.pub_joint.publish(out)
         self.last_joint = (ns, out)
         self.pending = (ns, 0, w0)
-
+        self.window.advance(ns, int(round(dt * X.NS)))
 
 def main(args=None):
     return run_node(MotorSimNode, args)

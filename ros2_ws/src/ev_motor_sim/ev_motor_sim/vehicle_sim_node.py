@@ -1,17 +1,24 @@
 """vehicle_sim: the plant. Sums the motors' delivered torques and the friction brake, integrates
-the longitudinal dynamics, and the battery from the motors' DC power. Publishes odom
+the longitudinal dynamics, and the battery from the motors' DC power. A drive the VCU marks
+failed, or one that does not answer a step within motor_timeout_s, delivers its open-circuit
+drag (an unpowered PMSM still spins with its wheel) and no DC power. Publishes odom
 (nav_msgs/Odometry), joint_states (the four wheel joints) and battery (sensor_msgs/BatteryState)."""
 from __future__ import annotations
+
+import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import BatteryState, JointState
 from nav_msgs.msg import Odometry
 
 from ev_core import closed_loop as CL
+from ev_core.drivetrain import Drivetrain
 from ev_msgs_py import contract as C
 from ev_msgs_py import convert as X
+from ev_msgs_py.convert import ContractError
+from ev_msgs_py.diagnostics import Diagnostics, StepWindow
 from ev_msgs_py.node_main import run_node
-from ev_msgs_py.params_ros import declare_section
+from ev_msgs_py.params_ros import declare_section, float_param
 
 
 class VehicleSimNode(Node):
@@ -19,24 +26,39 @@ class VehicleSimNode(Node):
         super().__init__(node_name, **kwargs)
         self.vehicle = declare_section(self, 'vehicle', 'vehicle')
         self.battery = declare_section(self, 'battery', 'battery')
+        front = declare_section(self, 'motor', 'pmsm1', prefix='front_motor')
+        rear = declare_section(self, 'motor', 'pmsm2', prefix='rear_motor')
+        inverter = declare_section(self, 'inverter', 'inverter')
+        self.drives = Drivetrain.four_wheel(front, rear, inverter).drives   # a failed drive's drag
+        self.motor_timeout_s = float_param(self, 'motor_timeout_s', 1.0,
+                                           'a motor that does not answer a step within this wall time '
+                                           'counts as failed for it (no torque, open-circuit drag)', 1e-3, 3600.0)
         self.core: CL.Plant | None = None
         self.refs: dict[int, list[float]] = {}
-        self.brakes: dict[int, float] = {}
+        self.status: dict[int, tuple[float, tuple[bool, ...]]] = {}   # stamp -> (friction brake, available)
+        self.waiting_since: dict[int, float] = {}
         self.torques: dict[int, dict[int, float]] = {}
         self.dc: dict[int, dict[int, float]] = {}
         self.angles = [0.0] * 4
         self.state_ns = -1                    # stamp of the last published state
         self.last_state_msgs: tuple = ()
         self.last_battery: tuple[int, BatteryState] | None = None
-        self.integrated: dict[int, int] = {}  # step stamp -> end stamp
+        # step stamp -> (end stamp, motors whose DC power the battery waits for, wall time integrated)
+        self.integrated: dict[int, tuple[int, tuple[int, ...], float]] = {}
+        self.window = StepWindow()
+        self.diag = Diagnostics(self)
         self.pub_odom = self.create_publisher(Odometry, C.ODOM, C.STEP_QOS)
         self.pub_joints = self.create_publisher(JointState, C.JOINT_STATES, C.STEP_QOS)
         self.pub_battery = self.create_publisher(BatteryState, C.BATTERY, C.STEP_QOS)
-        self.create_subscription(JointState, C.REFERENCE, self.on_reference, C.STEP_QOS)
-        self.create_subscription(JointState, C.COMMAND, self.on_command, C.STEP_QOS)
+        g = self.diag.guard
+        self.create_subscription(JointState, C.REFERENCE, g(self.on_reference, C.REFERENCE), C.STEP_QOS)
+        self.create_subscription(JointState, C.VCU_STATUS, g(self.on_status, C.VCU_STATUS), C.STEP_QOS)
         for i, w in enumerate(C.WHEELS):
-            self.create_subscription(JointState, C.motor_joint_topic(w), lambda m, i=i: self.on_motor_joint(i, m), C.STEP_QOS)
-            self.create_subscription(JointState, C.motor_state_topic(w), lambda m, i=i: self.on_motor_state(i, m), C.STEP_QOS)
+            self.create_subscription(JointState, C.motor_joint_topic(w),
+                                     g(lambda m, i=i: self.on_motor_joint(i, m), C.motor_joint_topic(w)), C.STEP_QOS)
+            self.create_subscription(JointState, C.motor_state_topic(w),
+                                     g(lambda m, i=i: self.on_motor_state(i, m), C.motor_state_topic(w)), C.STEP_QOS)
+        self.create_timer(min(0.05, self.motor_timeout_s / 4), self.check_timeouts)
 
     def publish_state(self, ns: int, wheel_torques):
         p = self.core
@@ -51,74 +73,130 @@ class VehicleSimNode(Node):
 
     def on_reference(self, msg: JointState):
         ns = X.stamp_ns(msg.header.stamp)
-        ref = X.read_labelled(msg, C.REFERENCE_FIELDS)
-        if self.core is None:                 # first step: start at the reference speed
-            self.core = CL.Plant(self.vehicle, self.battery, ref[0])
-            self.grade = ref[3]
-            self.refs[ns] = ref
-            self.publish_state(ns, [0.0] * 4)
-            return
-        if ns in self.refs or ns < self.state_ns:
+        if self.core is not None and (ns in self.refs or ns < self.state_ns):
             # a repeated step: repeat what this node said for it
             for m, pub in zip(self.last_state_msgs, (self.pub_odom, self.pub_joints)):
                 pub.publish(m)
             if self.last_battery:
                 self.pub_battery.publish(self.last_battery[1])
             return
+        self.window.check(ns, 'reference')
+        ref = X.read_labelled(msg, C.REFERENCE_FIELDS)
+        if not ref[2] > 0.0:
+            raise ContractError(f'step_s = {ref[2]} must be > 0')
+        if self.core is None:                 # first step: start at the reference speed
+            if ref[0] < 0.0:
+                raise ContractError(f'speed_reference_mps = {ref[0]} is negative')
+            self.core = CL.Plant(self.vehicle, self.battery, ref[0])
+            self.grade = ref[3]
+            self.refs[ns] = ref
+            self.publish_state(ns, [0.0] * 4)
+            self.window.advance(ns, int(round(ref[2] * X.NS)))
+            return
         self.refs[ns] = ref
         self.try_integrate(ns)
 
-    def on_command(self, msg: JointState):
-        ns, _, brake = X.read_command(msg)
-        self.brakes[ns] = sum(brake)
+    def on_status(self, msg: JointState):
+        ns = X.stamp_ns(msg.header.stamp)
+        if ns in self.status or ns in self.integrated or ns < self.state_ns:
+            return                                          # a repeat
+        self.window.check(ns, 'vcu/status')
+        v = X.read_labelled(msg, C.VCU_FIELDS, allow_nan=('beta',))
+        avail = tuple(v[C.VCU_FIELDS.index(f'{w}_available')] > 0.5 for w in C.WHEELS)
+        self.status[ns] = (v[C.VCU_FIELDS.index('friction_brake_nm')], avail)
+        self.waiting_since[ns] = time.monotonic()
         self.try_integrate(ns)
 
     def on_motor_joint(self, i: int, msg: JointState):
         ns = X.stamp_ns(msg.header.stamp)
-        self.torques.setdefault(ns, {})[i] = msg.effort[0]
+        t = X.read_motor_joint(msg, C.WHEEL_JOINTS[i])
+        if ns < self.state_ns or ns in self.integrated:
+            return                                          # a repeat, or too late
+        self.window.check(ns, f'motors/{C.WHEELS[i]}/joint_state')
+        self.torques.setdefault(ns, {}).setdefault(i, t)
         self.try_integrate(ns)
 
-    def try_integrate(self, ns: int):
-        tq = self.torques.get(ns)
-        if (ns in self.integrated or ns != self.state_ns or ns not in self.refs or ns not in self.brakes
-                or tq is None or len(tq) < 4):
+    def try_integrate(self, ns: int, timed_out: bool = False):
+        if ns in self.integrated or ns != self.state_ns or ns not in self.refs or ns not in self.status:
             return
+        brake, avail = self.status[ns]
+        tq = self.torques.get(ns, {})
+        missing = [i for i in range(4) if avail[i] and i not in tq]
+        if missing and not timed_out:
+            return
+        for i in missing:
+            self.diag.error(f'motor {C.WHEELS[i]} silent',
+                            f'motor {C.WHEELS[i]} did not answer step {ns / X.NS:.2f} s within '
+                            f'{self.motor_timeout_s:g} s: no torque (open-circuit drag)')
         ref = self.refs[ns]
         dt = ref[2]
         self.grade = ref[3]
-        torques = [tq[i] for i in range(4)]
-        brake = self.brakes.pop(ns)
-        del self.torques[ns]
-        w0 = self.core.speed / self.vehicle.wheel_radius_m
+        del self.status[ns]
+        self.waiting_since.pop(ns, None)
+        self.torques.pop(ns, None)
+        r = self.vehicle.wheel_radius_m
+        w0 = self.core.speed / r
+        answered = tuple(i for i in range(4) if avail[i] and i in tq)
+        torques = [tq[i] if i in answered else self.drives[i].open_circuit_drag_nm(w0) for i in range(4)]
         self.core.integrate(sum(torques) + brake, self.grade, dt)
-        w1 = self.core.speed / self.vehicle.wheel_radius_m
+        w1 = self.core.speed / r
         for i in range(4):
             self.angles[i] = (self.angles[i] + 0.5 * (w0 + w1) * dt) % 6.283185307179586
         end = ns + int(round(dt * X.NS))
-        self.integrated[ns] = end           # until its battery step (which may come after step k+1)
+        self.integrated[ns] = (end, answered, time.monotonic())   # until its battery step
+        self.window.advance(end, int(round(dt * X.NS)))
         self.publish_state(end, [t + brake / 4 for t in torques])
         self.try_battery(ns)
 
     def on_motor_state(self, i: int, msg: JointState):
         ns = X.stamp_ns(msg.header.stamp)
         vals = X.read_labelled(msg, C.MOTOR_FIELDS)
-        self.dc.setdefault(ns, {})[i] = vals[C.MOTOR_FIELDS.index('dc_power_w')]
+        if self.last_battery and ns < self.last_battery[0]:
+            return                                          # a repeat of a step already closed
+        self.dc.setdefault(ns, {}).setdefault(i, vals[_DC])
         self.try_battery(ns)
 
-    def try_battery(self, ns: int):
-        dc = self.dc.get(ns)
-        if ns not in self.integrated or dc is None or len(dc) < 4:
+    def try_battery(self, ns: int, timed_out: bool = False):
+        if ns not in self.integrated:
             return
-        del self.dc[ns]
+        end, answered, _ = self.integrated[ns]
+        dc = self.dc.get(ns, {})
+        missing = [i for i in answered if i not in dc]
+        if missing and not timed_out:
+            return
+        for i in missing:
+            self.diag.error(f'motor {C.WHEELS[i]} silent',
+                            f'motor {C.WHEELS[i]} sent no state for step {ns / X.NS:.2f} s: no DC power counted')
+        del self.integrated[ns]
+        self.dc.pop(ns, None)
         self.refs.pop(ns, None)
-        end = self.integrated.pop(ns)
+        for k in [k for k in self.dc if k < ns]:
+            del self.dc[k]
         dt = (end - ns) / X.NS
-        b = self.core.battery_step(sum(dc[i] for i in range(4)), dt)
+        b = self.core.battery_step(sum(dc[i] for i in answered if i in dc), dt)
         msg = X.battery_state(end, b['terminal_voltage_v'], b['current_a'], b['soc'], self.battery.capacity_ah,
                               msg=self.last_battery[1] if self.last_battery else None)
         self.pub_battery.publish(msg)
         self.last_battery = (end, msg)
+        p = self.core
+        self.diag.step(ns, lambda: {'sim_time_s': ns / X.NS, 'speed_mps': p.speed, 'distance_m': p.distance,
+                                    'battery_power_w': b['dc_power_w'], 'battery_current_a': b['current_a'],
+                                    'soc': b['soc'], 'grade': self.grade})
 
+    def check_timeouts(self):
+        """A step waiting for a motor longer than motor_timeout_s goes on without it."""
+        now = time.monotonic()
+        t0 = self.waiting_since.get(self.state_ns)
+        if t0 is not None and now - t0 > self.motor_timeout_s:
+            self.try_integrate(self.state_ns, timed_out=True)
+        for ns in sorted(self.integrated):
+            if now - self.integrated[ns][2] > self.motor_timeout_s:
+                self.try_battery(ns, timed_out=True)
+            else:
+                break
+
+
+_DC = C.MOTOR_FIELDS.index('dc_power_w')
 
 def main(args=None):
     return run_node(VehicleSimNode, args)

@@ -8,6 +8,7 @@ time stamp, is recorded losslessly and needs no custom .msg.
 """
 from __future__ import annotations
 
+from ev_core.closed_loop import MOTOR_STATE_KEYS
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 WHEELS = ('fl', 'fr', 'rl', 'rr')
@@ -32,6 +33,7 @@ ODOM = 'odom'                           # nav_msgs/Odometry of the car
 BATTERY = 'battery'                     # sensor_msgs/BatteryState
 SUMMARY = 'loss/summary'                # diagnostic_msgs/DiagnosticArray, 1 Hz sim time + final
 CYCLE_EVENT = 'cycle/event'             # std_msgs/Header: frame_id 'cycle_end' with the end stamp
+DIAGNOSTICS = 'diagnostics'             # diagnostic_msgs/DiagnosticArray, each node at 1 Hz sim time
 
 
 def motor_state_topic(wheel: str) -> str:
@@ -46,23 +48,19 @@ REFERENCE_FIELDS = ('speed_reference_mps', 'speed_target_next_mps', 'step_s', 'g
                     'distance_reference_m', 'step_index', 'loop_index')
 
 
-MOTOR_FIELDS = ('torque_command_nm', 'torque_nm', 'speed_radps', 'torque_limit_nm',
-                'pmsm_copper_w', 'pmsm_iron_w', 'pmsm_friction_w',
-                'inverter_conduction_w', 'inverter_dead_time_w', 'inverter_switching_w',
-                'output_w', 'dc_power_w', 'efficiency', 'current_pk_a', 'voltage_pk_v',
-                'voltage_limit_exceeded', 'available')
+MOTOR_FIELDS = MOTOR_STATE_KEYS
 VCU_FIELDS = ('step_s', 'speed_reference_mps', 'speed_mps', 'tracking_error_mps', 'wheel_torque_nm',
               'motor_demand_nm', 'friction_brake_nm', 'unmet_nm', 'beta', 'integrator_nm',
-              'feedforward_nm')
+              'feedforward_nm', 'loop_index') + tuple(f'{w}_available' for w in WHEELS)
 
 # What a complete lockstep graph subscribes to (the player waits for it before step 0).
 MIN_SUBSCRIBERS = {
     REFERENCE: 6,            # vcu, vehicle_sim, four motor sims
-    COMMAND: 5,              # four motor sims, vehicle_sim
+    COMMAND: 4,              # four motor sims
     JOINT_STATES: 6,         # four motor sims, vcu (wheel speeds), cycle_player (releases the next step)
-    VCU_STATUS: 1,           # loss_accountant
+    VCU_STATUS: 2,           # vehicle_sim (brake, drive availability), loss_accountant
     **{f'motors/{w}/state': 2 for w in WHEELS},        # vehicle_sim, loss_accountant
-    **{f'motors/{w}/joint_state': 1 for w in WHEELS},  # vehicle_sim
+    **{f'motors/{w}/joint_state': 2 for w in WHEELS},  # vehicle_sim, vcu (drive failure detection)
 }
 
 COMMAND_NAMES = tuple(f'{w}_motor' for w in WHEELS) + tuple(f'{w}_brake' for w in WHEELS)
@@ -77,6 +75,7 @@ TOPIC_TYPES = {
     BATTERY: 'sensor_msgs/msg/BatteryState',
     SUMMARY: 'diagnostic_msgs/msg/DiagnosticArray',
     CYCLE_EVENT: 'std_msgs/msg/Header',
+    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     **{motor_state_topic(w): 'sensor_msgs/msg/JointState' for w in WHEELS},
     **{motor_joint_topic(w): 'sensor_msgs/msg/JointState' for w in WHEELS},
 }

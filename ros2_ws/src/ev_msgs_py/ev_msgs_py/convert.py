@@ -55,14 +55,20 @@ def labelled(ns: int, labels: Sequence[str], values: Sequence[float], frame_id: 
     return msg
 
 
-def read_labelled(msg: JointState, labels: Sequence[str]) -> list[float]:
-    """Values of a labelled vector in ``labels`` order; checks labels, length and finiteness."""
+def read_labelled(msg: JointState, labels: Sequence[str], allow_nan: Sequence[str] = ()) -> list[float]:
+    """Values of a labelled vector in ``labels`` order; checks labels, length and finiteness
+    (NaN is accepted only for the labels in ``allow_nan``)."""
     if len(msg.name) != len(labels) or len(msg.position) != len(labels):
         raise ContractError(f'expected {len(labels)} labelled values, got {len(msg.name)} names and '
                             f'{len(msg.position)} values')
-    if list(msg.name) != list(labels):
-        raise ContractError(f'unexpected labels {list(msg.name)[:4]}..., expected {list(labels)[:4]}...')
-    vals = list(msg.position)
+    if msg.name != list(labels):
+        bad = next(i for i, (a, b) in enumerate(zip(msg.name, labels)) if a != b)
+        raise ContractError(f'label {bad} is {msg.name[bad]!r}, expected {labels[bad]!r}')
+    vals = msg.position.tolist()
+    if not math.isfinite(sum(vals)):            # one pass in C; the rare bad case looks closer
+        for i, v in enumerate(vals):
+            if not math.isfinite(v) and not (math.isnan(v) and labels[i] in allow_nan):
+                raise ContractError(f'{labels[i]} = {v} is not finite')
     return vals
 
 
@@ -82,10 +88,26 @@ def command(ns: int, motor_nm: Sequence[float], brake_nm: Sequence[float], msg: 
 
 
 def read_command(m: JointState) -> tuple[int, list[float], list[float]]:
-    if list(m.name) != list(COMMAND_NAMES) or len(m.effort) != len(COMMAND_NAMES):
-        raise ContractError(f'command must name {list(COMMAND_NAMES)} with one effort each')
-    e = list(m.effort)
+    if m.name != list(COMMAND_NAMES) or len(m.effort) != len(COMMAND_NAMES):
+        raise ContractError(f'command must name {list(COMMAND_NAMES)} with one effort each, got '
+                            f'{len(m.name)} names and {len(m.effort)} efforts')
+    e = m.effort.tolist()
+    if not math.isfinite(sum(e)):
+        for n, v in zip(COMMAND_NAMES, e):
+            if not math.isfinite(v):
+                raise ContractError(f'torque command {n} = {v} is not finite')
     return stamp_ns(m.header.stamp), e[:4], e[4:]
+
+
+def read_motor_joint(m: JointState, joint: str) -> float:
+    """The step-mean torque of one motor's joint_state."""
+    if m.name != [joint] or len(m.effort) != 1:
+        raise ContractError(f'expected joint {joint!r} with one effort, got {list(m.name)[:3]} and '
+                            f'{len(m.effort)} efforts')
+    t = m.effort[0]
+    if not math.isfinite(t):
+        raise ContractError(f'{joint} effort = {t} is not finite')
+    return t
 
 
 def joint_states(ns: int, angle_rad, speed_radps, torque_nm, msg: JointState | None = None) -> JointState:
@@ -101,10 +123,20 @@ def joint_states(ns: int, angle_rad, speed_radps, torque_nm, msg: JointState | N
 
 def read_wheel_speeds(m: JointState) -> float:
     """Mean wheel speed (rad/s) of a joint_states message of the four wheel joints."""
-    if len(m.velocity) != len(WHEEL_JOINTS) or list(m.name) != list(WHEEL_JOINTS):
-        raise ContractError(f'joint_states must name {list(WHEEL_JOINTS)} with one velocity each')
-    v = m.velocity
-    return 0.25 * (v[0] + v[1] + v[2] + v[3])
+    return 0.25 * sum(read_wheel_velocities(m))
+
+
+def read_wheel_velocities(m: JointState) -> list[float]:
+    """The four wheel speeds (rad/s) of a joint_states message, checked."""
+    if len(m.velocity) != len(WHEEL_JOINTS) or m.name != list(WHEEL_JOINTS):
+        raise ContractError(f'joint_states must name {list(WHEEL_JOINTS)} with one velocity each, got '
+                            f'{len(m.name)} names and {len(m.velocity)} velocities')
+    v = m.velocity.tolist()
+    if not math.isfinite(sum(v)):
+        for n, x in zip(WHEEL_JOINTS, v):
+            if not math.isfinite(x):
+                raise ContractError(f'{n} velocity = {x} is not finite')
+    return v
 
 
 def odometry(ns: int, distance_m: float, speed_mps: float, accel_mps2: float, grade: float,

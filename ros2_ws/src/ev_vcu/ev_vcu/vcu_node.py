@@ -5,13 +5,15 @@ from __future__ import annotations
 import dataclasses
 
 from rclpy.node import Node
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from sensor_msgs.msg import JointState
 
 from ev_core import closed_loop as CL
 from ev_core.split import parse_strategy
 from ev_msgs_py import contract as C
 from ev_msgs_py import convert as X
+from ev_msgs_py.convert import ContractError
+from ev_msgs_py.diagnostics import OK, Diagnostics, StepWindow
 from ev_msgs_py.node_main import run_node
 from ev_msgs_py.params_ros import declare_section, float_param, tunable
 
@@ -40,14 +42,25 @@ class VcuNode(Node):
         self.core = CL.Vcu(vehicle, front, rear, inverter, strategy, gains)
         tunable(self, ('kp_nm_per_mps', 'ki_nm_per_m', 'integrator_limit_nm'), self.set_gains, self.check_gains)
         self.radius_m = vehicle.wheel_radius_m
+        self.stale_steps = self.declare_parameter('motor_stale_steps', 3, ParameterDescriptor(
+            description='a motor that has not answered for this many steps is marked failed',
+            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)], read_only=True)).value
+        self.tracking_tol_mps = float_param(self, 'tracking_tolerance_mps', 0.894, 'WARN above this speed error (2 mph)', 0.0, 100.0)
         self.refs: dict[int, list[float]] = {}
         self.odom: dict[int, float] = {}
         self.last: tuple[int, JointState, JointState] | None = None
         self._cmd = self._status = None          # the outgoing messages, refilled each step
+        self.answered: list[int | None] = [None] * 4   # last step stamp each motor answered
+        self.window = StepWindow()
+        self.diag = Diagnostics(self)
         self.pub_cmd = self.create_publisher(JointState, C.COMMAND, C.STEP_QOS)
         self.pub_status = self.create_publisher(JointState, C.VCU_STATUS, C.STEP_QOS)
-        self.create_subscription(JointState, C.REFERENCE, self.on_reference, C.STEP_QOS)
-        self.create_subscription(JointState, C.JOINT_STATES, self.on_wheels, C.STEP_QOS)
+        g = self.diag.guard
+        self.create_subscription(JointState, C.REFERENCE, g(self.on_reference, C.REFERENCE), C.STEP_QOS)
+        self.create_subscription(JointState, C.JOINT_STATES, g(self.on_wheels, C.JOINT_STATES), C.STEP_QOS)
+        for i, w in enumerate(C.WHEELS):
+            self.create_subscription(JointState, C.motor_joint_topic(w),
+                                     g(lambda m, i=i: self.on_motor_joint(i, m), C.motor_joint_topic(w)), C.STEP_QOS)
 
     @staticmethod
     def check_gains(g) -> str | None:
@@ -69,14 +82,49 @@ class VcuNode(Node):
             self.pub_cmd.publish(self.last[1])
             self.pub_status.publish(self.last[2])
             return
-        self.refs[ns] = X.read_labelled(msg, C.REFERENCE_FIELDS)
+        self.window.check(ns, 'reference')
+        ref = X.read_labelled(msg, C.REFERENCE_FIELDS)
+        if not ref[2] > 0.0:
+            raise ContractError(f'step_s = {ref[2]} must be > 0')
+        if ns in self.refs:
+            self.diag.flag(OK, 'duplicate reference', 'duplicate reference ignored')
+            return
+        self.refs[ns] = ref
         self.try_step(ns)
 
     def on_wheels(self, msg: JointState):
         """Car speed from the wheel speeds (mean of the four, times the wheel radius)."""
         ns = X.stamp_ns(msg.header.stamp)
-        self.odom[ns] = X.read_wheel_speeds(msg) * self.radius_m
+        if self.last and ns == self.last[0]:
+            return
+        self.window.check(ns, 'joint_states')
+        speed = X.read_wheel_speeds(msg) * self.radius_m
+        if ns in self.odom:
+            return
+        self.odom[ns] = speed
         self.try_step(ns)
+
+    def on_motor_joint(self, i: int, msg: JointState):
+        ns = X.stamp_ns(msg.header.stamp)
+        X.read_motor_joint(msg, C.WHEEL_JOINTS[i])
+        if self.answered[i] is None or ns > self.answered[i]:
+            self.answered[i] = ns
+
+    def check_motors(self, ns: int, dt_ns: int):
+        """Mark a motor failed when it has not answered for ``motor_stale_steps`` steps."""
+        for i, w in enumerate(C.WHEELS):
+            if not self.core.available[i]:
+                continue
+            last = self.answered[i]
+            if last is None:
+                self.answered[i] = last = ns - dt_ns      # counts from the first step
+            missed = (ns - last) // dt_ns - 1
+            if missed >= self.stale_steps:
+                self.core.mark_failed(i)
+                text = (f'motor {w} failed: no answer for {missed} steps (last at {last / X.NS:.2f} s); '
+                        f'split over {sum(self.core.available)} motors')
+                self.get_logger().error(text)
+                self.diag.error(f'motor {w} failed', text)
 
     def try_step(self, ns: int):
         if ns not in self.refs or ns not in self.odom:
@@ -87,14 +135,27 @@ class VcuNode(Node):
             for k in [k for k in d if k < ns]:
                 del d[k]
         v_now, v_next, dt, grade = ref[0], ref[1], ref[2], ref[3]
+        dt_ns = int(round(dt * X.NS))
+        self.check_motors(ns, dt_ns)
         out = self.core.step(v_next, v_now, speed, grade, dt)
         cmd = self._cmd = X.command(ns, out.motor_nm, out.brake_nm, msg=self._cmd)
-        f = CL.vcu_fields(out, speed, v_now, dt)
+        f = CL.vcu_fields(out, speed, v_now, dt, ref[6])
         status = self._status = X.labelled(ns, C.VCU_FIELDS, [f[k] for k in C.VCU_FIELDS], msg=self._status)
         self.pub_cmd.publish(cmd)
         self.pub_status.publish(status)
         self.last = (ns, cmd, status)
-
+        self.window.advance(ns, dt_ns)
+        d = self.diag
+        if out.unmet_nm > 1e-9:
+            d.warn('torque limit', f'motor torque limit binding: {out.unmet_nm:.1f} N m unmet')
+        if out.motor_demand_nm < 0.0 and out.friction_brake_nm < (1.0 - self.core.vehicle.regen_share) * out.wheel_torque_nm - 1e-9:
+            d.warn('regen limited', 'regeneration limited by the motors: friction brake takes more than its share')
+        if abs(out.tracking_error_mps) > self.tracking_tol_mps:
+            d.warn('tracking', f'tracking error {out.tracking_error_mps:+.2f} m/s above {self.tracking_tol_mps:g} m/s')
+        d.step(ns, lambda: {'sim_time_s': ns / X.NS, 'speed_mps': speed, 'speed_reference_mps': v_now,
+                            'tracking_error_mps': out.tracking_error_mps, 'wheel_torque_nm': out.wheel_torque_nm,
+                            'unmet_nm': out.unmet_nm, 'beta': out.beta, 'strategy': self.core.strategy,
+                            'motors_available': ' '.join(w for w, a in zip(C.WHEELS, out.available) if a)})
 
 def main(args=None):
     return run_node(VcuNode, args)

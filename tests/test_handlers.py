@@ -1,0 +1,289 @@
+"""Every message handler against bad messages (issue 6): NaN/inf/huge torque commands, wrong array
+lengths or joint names, stamps from the past or the far future, duplicates, out-of-order input.
+The receiver rejects or clamps, reports it on diagnostics, and carries on: the answers to the
+valid steps are exactly those of a clean run.
+
+The nodes are built in this process (own rclpy Context, no executor, no DDS traffic needed): the
+subscription callbacks are called directly and the publishers are replaced by recorders.
+Property-based (hypothesis): random garbage interleaved with a valid step sequence.
+"""
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+NS = 1_000_000_000
+DT_NS = 100_000_000
+
+
+@pytest.fixture(scope='module')
+def ctx(domains):
+    import rclpy
+    domains.set(domains.next_id())
+    c = rclpy.Context()
+    rclpy.init(context=c)
+    yield c
+    rclpy.shutdown(context=c)
+
+
+class Recorder:
+    def __init__(self):
+        self.msgs = []
+
+    def publish(self, msg):      # a copy: nodes refill their outgoing messages
+        from rclpy.serialization import deserialize_message, serialize_message
+        self.msgs.append(deserialize_message(serialize_message(msg), type(msg)))
+
+
+def make(ctx, cls, name, **params):
+    from rclpy.parameter import Parameter
+    node = cls(node_name=name, context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    recs = {}
+    for attr in list(vars(node)):
+        if attr.startswith('pub_'):
+            recs[attr] = Recorder()
+            setattr(node, attr, recs[attr])
+    subs = {s.topic_name.rsplit('/', 1)[-1] if 'motors/' not in s.topic_name else '/'.join(s.topic_name.split('/')[-3:]): s.callback
+            for s in node.subscriptions}
+    return node, subs, recs
+
+
+# ------------------------------------------------------------------------------ messages
+def js(ns, names, position=(), velocity=(), effort=()):
+    from sensor_msgs.msg import JointState
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = ns // NS, ns % NS
+    m.name = list(names)
+    m.position, m.velocity, m.effort = [float(x) for x in position], [float(x) for x in velocity], [float(x) for x in effort]
+    return m
+
+
+def reference(k, v=5.0):
+    from ev_msgs_py import contract as C
+    return js(k * DT_NS, C.REFERENCE_FIELDS, position=(v, v + 0.1, 0.1, 0.0, 0.5 * k, float(k), 0.0))
+
+
+def command(k, t=20.0):
+    from ev_msgs_py import contract as C
+    return js(k * DT_NS, C.COMMAND_NAMES, effort=(t, t, 0.9 * t, 0.9 * t, 0.0, 0.0, 0.0, 0.0))
+
+
+def wheels(k, w=20.0 + 0.0):
+    from ev_msgs_py import contract as C
+    return js(k * DT_NS, C.WHEEL_JOINTS, position=(0.0,) * 4, velocity=(w + 0.1 * k,) * 4, effort=(0.0,) * 4)
+
+
+bad_value = st.sampled_from([math.nan, math.inf, -math.inf])
+
+
+@st.composite
+def garbage_for_motor(draw, k):
+    """A message the motor node must not act on while it is at step k."""
+    from ev_msgs_py import contract as C
+    kind = draw(st.sampled_from(['cmd_nan', 'cmd_len', 'cmd_names', 'cmd_past', 'cmd_future', 'cmd_dup',
+                                 'js_nan', 'js_len', 'js_names', 'js_past', 'ref_bad_dt', 'ref_len']))
+    if kind == 'cmd_nan':
+        e = [20.0] * 8
+        e[draw(st.integers(0, 7))] = draw(bad_value)
+        return 'command', js(k * DT_NS, C.COMMAND_NAMES, effort=e)
+    if kind == 'cmd_len':
+        n = draw(st.integers(0, 12).filter(lambda n: n != 8))
+        return 'command', js(k * DT_NS, C.COMMAND_NAMES[:n] if n <= 8 else C.COMMAND_NAMES + ('x',) * (n - 8),
+                             effort=[1.0] * n)
+    if kind == 'cmd_names':
+        names = list(C.COMMAND_NAMES)
+        names[draw(st.integers(0, 7))] = draw(st.text(max_size=8))
+        if names == list(C.COMMAND_NAMES):
+            names[0] = 'bogus'
+        return 'command', js(k * DT_NS, names, effort=[1e3] * 8)
+    if kind == 'cmd_past':
+        return 'command', command(k - draw(st.integers(2, 50)), t=draw(st.floats(-500, 500)))
+    if kind == 'cmd_future':
+        return 'command', command(k + draw(st.integers(5, 10**6)), t=draw(st.floats(-500, 500)))
+    if kind == 'cmd_dup':
+        return 'command_late', command(k, t=draw(st.floats(-500, 500)))
+    if kind == 'js_nan':
+        v = [20.0] * 4
+        v[draw(st.integers(0, 3))] = draw(bad_value)
+        return 'joint_states', js((k + 1) * DT_NS, C.WHEEL_JOINTS, position=[0.0] * 4, velocity=v, effort=[0.0] * 4)
+    if kind == 'js_len':
+        return 'joint_states', js((k + 1) * DT_NS, C.WHEEL_JOINTS[:draw(st.integers(0, 3))], velocity=[1.0, 2.0])
+    if kind == 'js_names':
+        return 'joint_states', js((k + 1) * DT_NS, ('a', 'b', 'c', 'd'), velocity=[1.0] * 4)
+    if kind == 'js_past':
+        return 'joint_states', wheels(k - draw(st.integers(2, 50)))
+    if kind == 'ref_bad_dt':
+        m = reference(k + 1)
+        m.position[2] = draw(st.sampled_from([0.0, -0.1, math.nan, math.inf]))
+        return 'reference', m
+    return 'reference', js((k + 1) * DT_NS, C.REFERENCE_FIELDS[:3], position=[1.0, 2.0, 0.1])
+
+
+def motor_run(ctx, name, steps, garbage=None):
+    """Drive a motor node through ``steps`` valid steps; garbage[k] is injected during step k.
+    Returns the published (joint efforts, state values) and the node's diagnostics counts."""
+    from ev_motor_sim.motor_sim_node import MotorSimNode
+    node, subs, recs = make(ctx, MotorSimNode, name, wheel='rl')
+    try:
+        late = []
+        for k in range(steps):
+            subs['reference'](reference(k))
+            subs['joint_states'](wheels(k))
+            for topic, msg in (garbage or {}).get(k, []):
+                if topic == 'command_late':
+                    late.append(msg)
+                else:
+                    subs[topic](msg)
+            subs['command'](command(k, t=10.0 + k))
+            for msg in late:
+                subs['command'](msg)
+            late.clear()
+        subs['joint_states'](wheels(steps))
+        return by_stamp(recs['pub_joint'].msgs, 'effort'), by_stamp(recs['pub_state'].msgs, 'position'), dict(node.diag.counts)
+    finally:
+        node.destroy_node()
+
+
+def by_stamp(msgs, field):
+    """(stamp, values) per step; a repeated answer (a duplicate input is answered like a re-sent
+    step) must equal the first one."""
+    out = {}
+    for m in msgs:
+        key = (m.header.stamp.sec, m.header.stamp.nanosec)
+        vals = repr(tuple(getattr(m, field)))
+        assert out.setdefault(key, vals) == vals, key
+    return sorted(out.items())
+
+
+_clean = {}
+_names = iter(range(10**6))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                  HealthCheck.too_slow])
+@given(data=st.data())
+def test_motor_sim_ignores_any_garbage_and_answers_the_valid_steps_unchanged(ctx, data):
+    steps = 6
+    if 'motor' not in _clean:
+        _clean['motor'] = motor_run(ctx, 'motor_clean', steps)
+    garbage = {k: data.draw(st.lists(garbage_for_motor(k), max_size=3), label=f'garbage at step {k}')
+               for k in range(1, steps)}
+    joints, states, counts = motor_run(ctx, f'motor_g{next(_names)}', steps, garbage)
+    clean_joints, clean_states, _ = _clean['motor']
+    assert joints == clean_joints
+    assert states == clean_states
+    n_bad = sum(1 for g in garbage.values() for topic, _ in g if topic != 'command_late')
+    rejected = sum(v for k, v in counts.items() if k.startswith('rejected'))
+    assert rejected == n_bad, counts
+
+
+def test_motor_sim_clamps_a_huge_torque_command_and_says_so(ctx):
+    from ev_motor_sim.motor_sim_node import MotorSimNode
+    node, subs, recs = make(ctx, MotorSimNode, 'motor_huge', wheel='fl')
+    try:
+        subs['reference'](reference(0))
+        subs['joint_states'](wheels(0))
+        subs['command'](command(0, t=1e300))
+        (effort,) = recs['pub_joint'].msgs[0].effort
+        limit = node.core.drive.torque_limit_nm(wheels(0).velocity[0])
+        assert node.core.command == pytest.approx(limit, rel=1e-12)
+        assert 0.0 < effort <= limit
+        assert node.diag.flags['torque limit'][0] == b'\x01'        # WARN
+    finally:
+        node.destroy_node()
+
+
+def vcu_status_fields(msg):
+    from ev_msgs_py import contract as C
+    return dict(zip(C.VCU_FIELDS, msg.position))
+
+
+@st.composite
+def garbage_for_vcu(draw, k):
+    from ev_msgs_py import contract as C
+    kind = draw(st.sampled_from(['ref_nan', 'ref_len', 'ref_past', 'ref_future', 'ref_names',
+                                 'js_nan', 'js_len', 'js_future', 'mj_nan', 'mj_name']))
+    if kind == 'ref_nan':
+        m = reference(k)
+        m.position[draw(st.sampled_from([0, 1, 3, 4]))] = draw(bad_value)
+        return 'reference', m
+    if kind == 'ref_len':
+        return 'reference', js(k * DT_NS, C.REFERENCE_FIELDS, position=[1.0] * draw(st.integers(0, 6)))
+    if kind == 'ref_past':
+        return 'reference', reference(k - draw(st.integers(2, 40)), v=draw(st.floats(0, 40)))
+    if kind == 'ref_future':
+        return 'reference', reference(k + draw(st.integers(5, 10**5)), v=draw(st.floats(0, 40)))
+    if kind == 'ref_names':
+        return 'reference', js(k * DT_NS, ['speed'] * 7, position=[1.0] * 7)
+    if kind == 'js_nan':
+        m = wheels(k)
+        m.velocity[draw(st.integers(0, 3))] = draw(bad_value)
+        return 'joint_states', m
+    if kind == 'js_len':
+        return 'joint_states', js(k * DT_NS, C.WHEEL_JOINTS, velocity=[1.0] * draw(st.integers(0, 3)))
+    if kind == 'js_future':
+        return 'joint_states', wheels(k + draw(st.integers(5, 10**5)))
+    if kind == 'mj_nan':
+        return 'motors/fl/joint_state', js(k * DT_NS, ['fl_wheel_joint'], position=[0.0], velocity=[0.0],
+                                           effort=[draw(bad_value)])
+    return 'motors/rr/joint_state', js(k * DT_NS, ['fl_wheel_joint'], position=[0.0], velocity=[0.0], effort=[1.0])
+
+
+def vcu_run(ctx, name, steps, garbage=None):
+    from ev_vcu.vcu_node import VcuNode
+    node, subs, recs = make(ctx, VcuNode, name)
+    try:
+        for k in range(steps):
+            for topic, msg in (garbage or {}).get(k, []):
+                subs[topic](msg)
+            subs['reference'](reference(k))
+            subs['joint_states'](wheels(k))
+            for w in ('fl', 'fr', 'rl', 'rr'):       # every motor answers
+                subs[f'motors/{w}/joint_state'](js(k * DT_NS, [f'{w}_wheel_joint'], [0.0], [0.0], [5.0]))
+        return ([tuple(m.effort) for m in recs['pub_cmd'].msgs], [tuple(m.position) for m in recs['pub_status'].msgs],
+                dict(node.diag.counts))
+    finally:
+        node.destroy_node()
+
+
+@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                  HealthCheck.too_slow])
+@given(data=st.data())
+def test_vcu_ignores_any_garbage_and_commands_the_valid_steps_unchanged(ctx, data):
+    steps = 6
+    if 'vcu' not in _clean:
+        _clean['vcu'] = vcu_run(ctx, 'vcu_clean', steps)
+    garbage = {k: data.draw(st.lists(garbage_for_vcu(k), max_size=3), label=f'garbage at step {k}')
+               for k in range(2, steps)}
+    cmds, status, counts = vcu_run(ctx, f'vcu_g{next(_names)}', steps, garbage)
+    assert cmds == _clean['vcu'][0]
+    assert [s[:-5] for s in status] == [s[:-5] for s in _clean['vcu'][1]]    # (beta may be NaN: compare repr)
+    assert repr(status) == repr(_clean['vcu'][1])
+    n_bad = sum(len(g) for g in garbage.values())
+    assert sum(v for k, v in counts.items() if k.startswith('rejected')) == n_bad, counts
+
+
+def test_vcu_marks_a_silent_motor_failed_after_the_set_number_of_steps(ctx):
+    from ev_vcu.vcu_node import VcuNode
+    node, subs, recs = make(ctx, VcuNode, 'vcu_fail', motor_stale_steps=3)
+    try:
+        for k in range(12):
+            subs['reference'](reference(k, v=8.0))
+            subs['joint_states'](wheels(k, w=32.0))
+            for w in ('fl', 'fr', 'rl', 'rr'):
+                if w != 'rl' or k < 4:           # rl answers steps 0..3, then nothing
+                    subs[f'motors/{w}/joint_state'](js(k * DT_NS, [f'{w}_wheel_joint'], [0.0], [0.0], [5.0]))
+        avail = [vcu_status_fields(m)['rl_available'] for m in recs['pub_status'].msgs]
+        # when step k is commanded the answers up to k-1 are in; rl's last was step 3, so steps
+        # 4, 5, 6 are missed when step 7 is commanded: failed from step 7 on
+        assert avail[:7] == [1.0] * 7 and avail[7:] == [0.0] * 5, avail
+        rl = [m.effort[2] for m in recs['pub_cmd'].msgs]
+        assert all(t == 0.0 for t in rl[7:]) and rl[6] != 0.0
+        for c, st in zip(recs['pub_cmd'].msgs[7:], recs['pub_status'].msgs[7:]):   # the others take it all
+            f = vcu_status_fields(st)
+            assert sum(c.effort[:4]) == pytest.approx(f['motor_demand_nm'] - f['unmet_nm'], rel=1e-12)
+            assert all(abs(t) > 0.1 for t in (c.effort[0], c.effort[1], c.effort[3]))
+        assert node.diag.counts['motor rl failed'] == 1
+    finally:
+        node.destroy_node()
