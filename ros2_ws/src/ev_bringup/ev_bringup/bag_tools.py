@@ -28,7 +28,7 @@ def bag_info(path) -> dict:
                            'type_description_hash': c.digest,
                            'serialization_format': c.ext.serialization_format,
                            'offered_qos_profiles': len(c.ext.offered_qos_profiles)})
-        start, end = reader.start_time, reader.end_time
+        start, end = reader.start_time, reader.end_time - 1     # rosbags' end_time is exclusive
         count = reader.message_count
     if not count:
         start = end = 0

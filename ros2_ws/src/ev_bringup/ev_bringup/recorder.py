@@ -38,6 +38,7 @@ STEP_TOPICS = (C.CLOCK, C.REFERENCE, C.COMMAND, C.VCU_STATUS, C.JOINT_STATES, C.
                *(C.motor_state_topic(w) for w in C.WHEELS), *(C.motor_joint_topic(w) for w in C.WHEELS))
 # Step topics stamped t_k+1 (the plant's state after step k); the others carry t_k.
 NEXT_STAMPED = (C.ODOM, C.JOINT_STATES, C.BATTERY)
+LATCHED = (C.SUMMARY, C.CYCLE_EVENT)
 STORAGES = ('mcap', 'sqlite3')
 # Late joiners still get the last latched sample; keep-all so a burst is not cut to one.
 LATCHED_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
@@ -138,8 +139,13 @@ class BagRecorder(Node):
         self.closed = False
         # A topic is subscribed once its publisher is discovered (as ros2 bag record does). The
         # cycle player waits for the step-topic subscriptions before step 0, so by then this node
-        # knows every step publisher and no step message is lost.
-        self.unsubscribed = list(self.topics)
+        # knows every step publisher and no step message is lost. The latched topics (the loss
+        # summary, the cycle event) are subscribed at once with the contract's QoS, so that the
+        # end of a short run is seen even if the graph is gone before its discovery.
+        self.unsubscribed = [t for t in self.topics if t not in LATCHED]
+        for t in self.topics:
+            if t in LATCHED:
+                self.subscribe(t)
         self.discover()
         self.discovery_timer = self.create_timer(0.05, self.discover)
         if C.CYCLE_EVENT not in self.topics and self.stop_at_end:   # the end is still needed
@@ -153,6 +159,8 @@ class BagRecorder(Node):
         transient-local only if every publisher offers it (rosbag2's adaptive QoS)."""
         if t in STEP_TOPICS:
             qos = C.STEP_QOS
+        elif t in LATCHED:
+            qos = LATCHED_SUB_QOS
         else:
             offered = [i.qos_profile for i in self.get_publishers_info_by_topic(self.resolved[t])]
             reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)

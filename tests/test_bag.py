@@ -1,0 +1,346 @@
+"""rosbag2 recording of whole cycles (issue 5, recording part): `ev run --record` over the full
+halved UDDS (every step's message in the bag, opens with rosbags AnyReader and the mcap reader,
+`ev bag report` == the accountant), replay of the recorded reference (`--cycle bag:DIR`)
+reproduces the run, sqlite3 storage, the standalone `ev bag record`, and SIGINT/SIGTERM to
+`ev run --record` in both process models leave a closed bag.
+
+Every graph run is an `ev` subprocess in its own ROS domain; the expensive ones run once per module.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+VENV = Path(sys.executable).parent.parent
+EV = str(VENV / 'bin' / 'ev')
+STEPS = 13690                   # halved UDDS at 0.1 s: 1369 s of schedule
+SHORT = 500
+WHEELS = ('fl', 'fr', 'rl', 'rr')
+# one message per step k (stamp t_k, or t_k+1 for the battery: the plant's state after step k)
+PER_STEP = ['clock', 'reference', 'vcu/command', 'vcu/status', 'battery'] + \
+    [f'motors/{w}/{k}' for w in WHEELS for k in ('state', 'joint_state')]
+# the plant publishes its initial state (t_0) when step 0 arrives, then one per step (t_1..t_n)
+PER_STEP_PLUS_INITIAL = ['odom', 'joint_states']
+ENERGY_REL = 1e-9
+
+
+def ev(env, *args, timeout=600):
+    return subprocess.run([EV, *args], env=env, capture_output=True, text=True, timeout=timeout,
+                          stdin=subprocess.DEVNULL)
+
+
+def ev_json(env, *args, timeout=600):
+    r = ev(env, *args, timeout=timeout)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads(r.stdout)
+
+
+def counts(bag) -> dict[str, int]:
+    from ev_msgs_py.bag import open_bag
+    with open_bag(bag) as reader:
+        return {c.topic.lstrip('/'): c.msgcount for c in reader.connections}
+
+
+def assert_energy_equal(a: dict, b: dict, rel=ENERGY_REL):
+    assert a['steps'] == b['steps']
+    assert set(a['energy_j']) == set(b['energy_j'])
+    for k, v in a['energy_j'].items():
+        assert v == pytest.approx(b['energy_j'][k], rel=rel, abs=1e-9), k
+    for m, e in a['per_motor_energy_j'].items():
+        for k, v in e.items():
+            assert v == pytest.approx(b['per_motor_energy_j'][m][k], rel=rel, abs=1e-9), (m, k)
+    for k in ('duration_s', 'distance_m', 'mean_beta', 'tracking_rms_error_mps', 'tracking_max_error_mps',
+              'traction_shortfall_energy_j', 'time_over_voltage_limit_s', 'balance_residual_j'):
+        assert a[k] == pytest.approx(b[k], rel=rel, abs=1e-9), k
+
+
+# ---------------------------------------------------------------------------------- full cycle
+@pytest.fixture(scope='module')
+def full(tmp_path_factory, domains):
+    """Full halved UDDS recorded (composed, default options) and, meanwhile in another domain, a
+    short sqlite3 recording; then the recorded reference replayed through the graph."""
+    tmp = tmp_path_factory.mktemp('bag')
+    bag, short_bag = tmp / 'udds_bag', tmp / 'short_bag'
+    env_a = domains.set(domains.next_id())
+    rec = subprocess.Popen([EV, 'run', '--json', '--timeout', '500', '--record', str(bag)], env=env_a, text=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    try:
+        env_b = domains.set(domains.next_id())
+        short = ev_json(env_b, 'run', '--json', '--max-steps', str(SHORT), '--storage', 'sqlite3',
+                        '--record', str(short_bag))
+        out, err = rec.communicate(timeout=600)
+        assert rec.returncode == 0, err[-3000:]
+    finally:
+        if rec.poll() is None:
+            rec.kill()
+            rec.wait()
+    summary = json.loads(out)
+    env_c = domains.set(domains.next_id())
+    replay = ev_json(env_c, 'run', '--json', '--timeout', '500', '--cycle', f'bag:{bag}')
+    return {'bag': bag, 'summary': summary, 'replay': replay, 'short_bag': short_bag, 'short': short,
+            'env': env_c}
+
+
+def test_full_recording_holds_every_step_message(full):
+    s = full['summary']
+    assert s['steps'] == STEPS and s['faults'] == []
+    c = counts(full['bag'])
+    for t in PER_STEP:
+        assert c[t] == STEPS, t
+    for t in PER_STEP_PLUS_INITIAL:
+        assert c[t] == STEPS + 1, t
+    assert c['cycle/event'] == 1
+    # a running summary each sim second (1 .. 1369 s) and the final one (same stamp as the last)
+    assert c['loss/summary'] == 1369 + 1
+    meta = yaml.safe_load((full['bag'] / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['storage_identifier'] == 'mcap' and meta['version'] == 9
+    assert meta['message_count'] == sum(c.values())
+    assert meta['duration']['nanoseconds'] == STEPS * 100_000_000     # sim time t_0 .. t_n
+    print(f"\nfull halved UDDS bag: {meta['message_count']} messages, "
+          f"{sum(f.stat().st_size for f in full['bag'].iterdir()) / 2**20:.1f} MiB, {len(c)} topics")
+
+
+def test_metadata_has_types_type_hashes_and_offered_qos(full):
+    from rosbags.typesys import Stores, get_typestore
+    from ev_bringup.recorder import GRAPH_TOPICS
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    meta = yaml.safe_load((full['bag'] / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    topics = {t['topic_metadata']['name'].lstrip('/'): t['topic_metadata'] for t in meta['topics_with_message_count']}
+    assert set(PER_STEP + PER_STEP_PLUS_INITIAL + ['cycle/event', 'loss/summary']) <= set(topics)
+    for name, tm in topics.items():
+        assert tm['type'] == GRAPH_TOPICS[name], name
+        assert tm['serialization_format'] == 'cdr'
+        assert tm['type_description_hash'] == ts.hash_rihs01(tm['type']), name   # = rclpy's endpoint hash
+        q = tm['offered_qos_profiles']
+        assert len(q) == 1, name                    # one publisher per topic in the graph
+        assert q[0]['reliability'] == 'reliable', name
+        want = 'transient_local' if name in ('loss/summary', 'cycle/event') else 'volatile'
+        assert q[0]['durability'] == want, name
+
+
+def test_bag_opens_with_anyreader_and_every_message_deserialises(full):
+    from ev_msgs_py.bag import open_bag
+    n, per = 0, {}
+    with open_bag(full['bag']) as reader:
+        for conn, t, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamp = msg.clock if conn.msgtype == 'rosgraph_msgs/msg/Clock' else (
+                msg if conn.msgtype == 'std_msgs/msg/Header' else msg.header).stamp
+            assert t == stamp.sec * 10**9 + stamp.nanosec          # stored at its sim-time stamp
+            per[conn.topic] = per.get(conn.topic, 0) + 1
+            n += 1
+        assert n == reader.message_count
+    assert {k.lstrip('/'): v for k, v in per.items()} == counts(full['bag'])
+
+
+def test_bag_opens_with_the_mcap_reader(full):
+    from mcap.reader import make_reader
+    files = list(full['bag'].glob('*.mcap'))
+    assert len(files) == 1
+    with open(files[0], 'rb') as f:
+        r = make_reader(f)
+        summary = r.get_summary()
+        assert {s.encoding for s in summary.schemas.values()} == {'ros2msg'}
+        assert {c.message_encoding for c in summary.channels.values()} == {'cdr'}
+        per, last = {}, {}
+        for schema, ch, m in r.iter_messages():
+            per[ch.topic] = per.get(ch.topic, 0) + 1
+            if ch.topic == '/reference':
+                assert m.log_time > last.get(ch.topic, -1)       # one message per step, in order
+                last[ch.topic] = m.log_time
+    assert {k.lstrip('/'): v for k, v in per.items()} == counts(full['bag'])
+    assert summary.statistics.message_count == sum(per.values())
+
+
+def test_bag_report_equals_the_accountants_final_summary(full, tmp_path):
+    env = full['env']
+    rep = ev_json(env, 'bag', 'report', str(full['bag']), '--json')
+    s = {k: v for k, v in full['summary'].items() if k not in ('player', 'bag')}
+    assert set(rep) == set(s)
+    assert_energy_equal(rep, s)
+    assert (rep['strategy'], rep['cycle'], rep['sim_end_s']) == ('elrs', 'udds', pytest.approx(1369.0))
+    from ev_core.report import loss_table
+    text = ev(env, 'bag', 'report', str(full['bag']))
+    assert text.returncode == 0, text.stderr
+    assert loss_table([s], ['elrs']) in text.stdout       # the same table as `ev run`
+
+
+def test_bag_info_lists_storage_duration_and_counts(full):
+    env = full['env']
+    info = ev_json(env, 'bag', 'info', str(full['bag']), '--json')
+    assert info['storage'] == 'mcap' and info['duration_s'] == pytest.approx(1369.0)
+    assert (info['start_ns'], info['end_ns']) == (0, STEPS * 100_000_000)
+    by = {t['topic'].lstrip('/'): t for t in info['topics']}
+    assert by['reference']['message_count'] == STEPS and by['reference']['type'] == 'sensor_msgs/msg/JointState'
+    assert info['message_count'] == sum(t['message_count'] for t in info['topics'])
+    text = ev(env, 'bag', 'info', str(full['bag']))
+    assert 'Storage id:        mcap' in text.stdout and f'{STEPS} msgs' in text.stdout
+
+
+def test_replaying_the_recorded_reference_reproduces_the_run(full):
+    a, b = full['replay'], full['summary']
+    assert a['cycle'] == f"bag:{full['bag']}"
+    assert_energy_equal(a, b)
+
+
+def test_recorded_reference_is_the_played_cycle(full):
+    from ev_core.closed_loop import reference_points
+    from ev_core.cycles import load_cycle
+    from ev_msgs_py.bag import recorded_reference
+    import numpy as np
+    rec = recorded_reference(f"bag:{full['bag']}")
+    assert (rec.dt_s, rec.steps) == (0.1, STEPS)
+    _, v, g, _ = reference_points(load_cycle('udds').scaled(0.5), 0.1)
+    _, v2, g2, _ = reference_points(rec.cycle, rec.dt_s)
+    assert np.array_equal(v, v2) and np.array_equal(g[:-1], g2[:-1])
+
+
+def test_replay_refuses_bad_bags_and_another_step(full, tmp_path):
+    env = full['env']
+    r = ev(env, 'run', '--cycle', f"bag:{full['bag']}", '--dt', '0.05')
+    assert r.returncode == 2 and 'recorded with a 0.1 s step' in r.stderr and '--dt 0.05' in r.stderr
+    missing = tmp_path / 'nope'
+    r = ev(env, 'run', '--cycle', f'bag:{missing}')
+    assert r.returncode == 2 and f'{missing}: no such bag directory' in r.stderr
+    (tmp_path / 'empty').mkdir()
+    r = ev(env, 'run', '--cycle', f"bag:{tmp_path / 'empty'}")
+    assert r.returncode == 2 and 'no metadata.yaml' in r.stderr
+    r = ev(env, 'bag', 'report', str(tmp_path / 'empty'))
+    assert r.returncode == 2 and str(tmp_path / 'empty') in r.stderr
+    r = ev(env, 'run', '--record', str(full['bag']))
+    assert r.returncode == 2 and 'exists already' in r.stderr
+    r = ev(env, 'run', '--record', str(tmp_path / 'x'), '--topics', 'no/such')
+    assert r.returncode == 2 and "unknown topic 'no/such'" in r.stderr
+
+
+# ---------------------------------------------------------------------------------- sqlite3
+def test_sqlite3_storage_records_and_reports(full):
+    bag, s = full['short_bag'], full['short']
+    assert s['steps'] == SHORT
+    assert [p.suffix for p in bag.iterdir() if p.name != 'metadata.yaml'] == ['.db3']
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['storage_identifier'] == 'sqlite3'
+    c = counts(bag)
+    for t in PER_STEP:
+        assert c[t] == SHORT, t
+    for t in PER_STEP_PLUS_INITIAL:
+        assert c[t] == SHORT + 1, t
+    rep = ev_json(full['env'], 'bag', 'report', str(bag), '--json')
+    assert_energy_equal(rep, s)
+
+
+# ---------------------------------------------------------------------------------- standalone recorder
+def test_standalone_bag_record_stops_at_cycle_end(domains, tmp_path):
+    env = domains.set(domains.next_id())
+    bag = tmp_path / 'standalone'
+    rec = subprocess.Popen([EV, 'bag', 'record', str(bag), '--json'], env=env, text=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    try:
+        wait_for(lambda: bag.is_dir() or rec.poll() is not None, 60, 'the recorder to open its bag')
+        run = ev_json(env, 'run', '--json', '--max-steps', '300')
+        out, err = rec.communicate(timeout=60)            # ends by itself after cycle_end
+    finally:
+        if rec.poll() is None:
+            rec.kill()
+            rec.wait()
+    assert rec.returncode == 0, err[-2000:]
+    res = json.loads(out)
+    assert res['interrupted'] is False
+    from ev_msgs_py.bag import open_bag
+    with open_bag(bag) as reader:
+        conns = [c for c in reader.connections if c.topic == '/reference']
+        steps = [reader.deserialize(raw, 'sensor_msgs/msg/JointState').position[5]
+                 for _, _, raw in reader.messages(connections=conns)]
+    # the player does not wait for a standalone recorder: every step from its first one on is in
+    assert steps == [float(k) for k in range(int(steps[0]), 300)]
+    assert res['message_count']['reference'] == len(steps) and res['message_count']['cycle/event'] == 1
+    assert res['message_count']['loss/summary'] >= 1                 # the final summary (latched)
+    assert run['steps'] == 300
+
+
+# ---------------------------------------------------------------------------------- interrupts
+def wait_for(pred, timeout_s, what):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return
+        time.sleep(0.05)
+    pytest.fail(f'timed out after {timeout_s} s waiting for {what}')
+
+
+class SimClock:
+    """The graph's sim time, from a `clock` subscriber of this process in the test's domain."""
+
+    def __init__(self, domain_id: int):
+        import threading
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rosgraph_msgs.msg import Clock
+        self.ns = -1
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = rclpy.create_node('test_clock_probe', context=self.ctx)
+        self.node.create_subscription(Clock, 'clock', self._on, 10)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.stop = threading.Event()
+        self.t = threading.Thread(target=self._spin, daemon=True)
+        self.t.start()
+
+    def _on(self, msg):
+        self.ns = msg.clock.sec * 10**9 + msg.clock.nanosec
+
+    def _spin(self):
+        while not self.stop.is_set():
+            self.ex.spin_once(timeout_sec=0.05)
+
+    def close(self):
+        import rclpy
+        self.stop.set()
+        self.t.join(2)
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+@pytest.mark.parametrize('processes', [False, True], ids=['composed', 'processes'])
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_interrupted_recording_leaves_a_closed_bag(domains, tmp_path, sig, processes):
+    d = domains.next_id()
+    env = domains.set(d)
+    bag = tmp_path / 'interrupted'
+    cmd = [EV, 'run', '--mode', 'realtime', '--realtime-factor', '20', '--record', str(bag)]
+    p = subprocess.Popen(cmd + (['--processes'] if processes else []), env=env, text=True,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    clock = SimClock(d)
+    try:
+        wait_for(lambda: clock.ns >= 10 * 10**9 or p.poll() is not None, 120, 'sim time 10 s')
+        assert p.poll() is None, p.stderr.read()[-2000:]
+        p.send_signal(sig)
+        t0 = time.monotonic()
+        _, err = p.communicate(timeout=5.0)
+        took = time.monotonic() - t0
+    finally:
+        clock.close()
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    print(f'\n{"processes" if processes else "composed"} {sig.name}: exit {p.returncode} after {took:.2f} s')
+    assert p.returncode == 130 and took < 5.0
+    assert f'interrupted by {sig.name} at sim time ' in err and f'bag {bag} closed' in err
+    at = float(err.split('at sim time ')[1].split(' s')[0])
+    assert 10.0 <= at < 1369.0
+    assert (bag / 'metadata.yaml').is_file()
+    c = counts(bag)
+    # every step from 0 to about the interrupt is in (realtime: the graph keeps up at 20x)
+    assert c['reference'] >= 100 and abs(c['reference'] * 0.1 - at) < 5.0, (c['reference'], at)
+    from ev_msgs_py.bag import open_bag
+    with open_bag(bag) as reader:
+        n = sum(1 for conn, _, raw in reader.messages() if reader.deserialize(raw, conn.msgtype) is not None)
+        assert n == reader.message_count == sum(c.values())
