@@ -118,7 +118,7 @@ def test_metadata_has_types_type_hashes_and_offered_qos(full):
         assert tm['serialization_format'] == 'cdr'
         assert tm['type_description_hash'] == ts.hash_rihs01(tm['type']), name   # = rclpy's endpoint hash
         q = tm['offered_qos_profiles']
-        assert len(q) == 1, name                    # one publisher per topic in the graph
+        assert len(q) == (8 if name == 'diagnostics' else 1), name   # one publisher per topic; diagnostics: every node
         assert q[0]['reliability'] == 'reliable', name
         want = 'transient_local' if name in ('loss/summary', 'cycle/event') else 'volatile'
         assert q[0]['durability'] == want, name
@@ -164,6 +164,11 @@ def test_bag_report_equals_the_accountants_final_summary(full, tmp_path):
     s = {k: v for k, v in full['summary'].items() if k not in ('player', 'bag')}
     assert set(rep) == set(s)
     assert_energy_equal(rep, s)
+    assert rep['complete'] is True and len(rep['loops']) == len(s['loops']) == 1
+    for a, b in zip(rep['loops'], s['loops']):
+        assert (a['loop'], a['steps'], a['start_s'], a['end_s']) == (b['loop'], b['steps'], b['start_s'], b['end_s'])
+        for k, v in a['energy_j'].items():
+            assert v == pytest.approx(b['energy_j'][k], rel=ENERGY_REL, abs=1e-9), k
     assert (rep['strategy'], rep['cycle'], rep['sim_end_s']) == ('elrs', 'udds', pytest.approx(1369.0))
     from ev_core.report import loss_table
     text = ev(env, 'bag', 'report', str(full['bag']))

@@ -78,6 +78,7 @@ def bag_report(path, battery: str = 'battery', vehicle: str = 'vehicle') -> dict
     motors: dict[int, dict[str, dict]] = {}
     vcu: dict[int, dict] = {}
     labels: dict[str, str] = {}
+    complete = False            # no final summary recorded: an interrupted run
     with open_bag(p) as reader:
         by_topic = {}
         for topic in [C.motor_state_topic(w) for w in C.WHEELS] + [C.VCU_STATUS]:
@@ -100,17 +101,34 @@ def bag_report(path, battery: str = 'battery', vehicle: str = 'vehicle') -> dict
             msg = reader.deserialize(raw, conn.msgtype)
             for st in msg.status:
                 if st.message == 'final summary':
-                    labels = {kv.key: kv.value for kv in st.values if kv.key in ('cycle', 'strategy', 'front', 'rear')}
+                    kv = {kv.key: kv.value for kv in st.values}
+                    labels = {k: kv[k] for k in ('cycle', 'strategy', 'front', 'rear') if k in kv}
+                    complete = kv.get('complete', 'True') == 'True'
     steps = sorted(ns for ns, m in motors.items() if len(m) == 4 and ns in vcu)
     if not steps:
         raise BagError(f'{p}: no complete step (four motor states and the VCU status of one stamp)')
     end_ns = None
+    loops, cur, start = [], None, None      # per-loop energies as the accountant keeps them
+
+    def close_loop(t_s):
+        e0 = start['energy_j']
+        loops.append({'loop': int(cur), 'start_s': start['time_s'], 'end_s': t_s,
+                      'steps': acc.steps - start['steps'],
+                      'energy_j': {k: v - e0[k] for k, v in acc.energy_j.items()}})
     for ns in steps:
         v = vcu[ns]
+        li = v.get('loop_index', 0.0)
+        if li != cur:
+            if cur is not None:
+                close_loop(ns / 1e9)
+            cur, start = li, {'time_s': ns / 1e9, 'energy_j': dict(acc.energy_j), 'steps': acc.steps}
         acc.add({w: motors[ns][w] for w in C.WHEELS}, v, v['step_s'])
         end_ns = ns + int(round(v['step_s'] * 1e9))
+    close_loop(end_ns / 1e9)
     out = acc.summary(**labels)
+    out['loops'] = loops
     out['sim_end_s'] = end_ns / 1e9
+    out['complete'] = complete
     incomplete = len(set(motors) | set(vcu)) - len(steps)
     if incomplete:
         out['incomplete_steps'] = incomplete

@@ -73,6 +73,10 @@ class SignalFlag:
         return False
 
 
+NODE_NAMES = ('cycle_player', 'vcu', 'motor_fl', 'motor_fr', 'motor_rl', 'motor_rr', 'vehicle_sim',
+              'loss_accountant', 'bag_recorder')
+
+
 @dataclass
 class GraphOptions:
     cycle: str = 'udds'
@@ -112,8 +116,9 @@ def graph_spec(o: GraphOptions) -> list[NodeSpec]:
         specs.append(NodeSpec('ev_motor_sim', 'motor_sim', f'motor_{w}', {
             'wheel': w, 'motor_params': o.front if w[0] == 'f' else o.rear,
             'time_constant_s': float(o.time_constant_s)}))
-    specs.append(NodeSpec('ev_motor_sim', 'vehicle_sim', 'vehicle_sim', {}))
-    specs.append(NodeSpec('ev_motor_sim', 'loss_accountant', 'loss_accountant', {
+    motors = {'front_motor_params': o.front, 'rear_motor_params': o.rear}   # a failed drive's drag
+    specs.append(NodeSpec('ev_motor_sim', 'vehicle_sim', 'vehicle_sim', dict(motors)))
+    specs.append(NodeSpec('ev_motor_sim', 'loss_accountant', 'loss_accountant', {**motors,
         'summary_json': o.summary_json, 'timeseries_csv': o.timeseries_csv,
         'cycle': o.cycle, 'strategy': o.strategy, 'front': o.front, 'rear': o.rear}))
     if o.record_dir:
@@ -225,7 +230,8 @@ def run_composed(o: GraphOptions, progress: bool = True, timeout_s: float | None
             stop.set()
             if flag.signum is not None:
                 bar.done()
-                raise Interrupted(flag.signum, player.progress()[0])
+                # the step being played (the player's own count of completed steps can lag in realtime mode)
+                raise Interrupted(flag.signum, max(player.progress()[0], getattr(player, 'k', 0) * player.dt_s))
             if not all_done.done():
                 raise TimeoutError(f'the graph did not finish within {timeout_s} s '
                                    f'(sim time {player.progress()[0]:.1f} s)')
@@ -282,8 +288,8 @@ class Supervisor:
     def __init__(self):
         self.children: list[tuple[NodeSpec, subprocess.Popen, str]] = []
 
-    def start(self, spec: NodeSpec, namespace: str, env: dict, logdir: str):
-        log = os.path.join(logdir, f'{spec.name}.log')
+    def start(self, spec: NodeSpec, namespace: str, env: dict, logdir: str, log_suffix: str = ''):
+        log = os.path.join(logdir, f'{spec.name}{log_suffix}.log')
         f = open(log, 'w')
         cmd = node_command(spec.package, spec.executable) + ros_args(spec, namespace)
         p = subprocess.Popen(cmd, env=env, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -410,14 +416,31 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
                 sup.start(spec, o.namespace, env, tmp)
             finishers = {'cycle_player', 'loss_accountant'} | ({'bag_recorder'} if o.record_dir else set())
             total_s = None
+            survived: set[str] = set()
+            respawns = 0
             while True:
                 if flag.signum is not None:
                     raise Interrupted(flag.signum, watch.sim_s)
                 ended = [(s, p, log) for s, p, log in sup.children if p.poll() is not None]
                 for s, p, log in ended:
-                    if s.name not in finishers or p.returncode != 0:
+                    if s.name.startswith('motor_') and s.name not in survived:
+                        # a drive failure is survived: the VCU takes the motor out of the split
+                        survived.add(s.name)
+                        print(f"ev run: node '{s.name}' exited with code {p.returncode}; the graph goes on "
+                              f"without it (the VCU marks the motor failed)", file=sys.stderr)
+                    elif s.name == 'loss_accountant' and p.returncode != 0 and respawns < 3:
+                        respawns += 1
+                        print(f"ev run: node 'loss_accountant' exited with code {p.returncode}; restarting it "
+                              f"from its checkpoint ({respawns}/3)", file=sys.stderr)
+                        sup.children.remove((s, p, log))
+                        sup.start(NodeSpec(s.package, s.executable, s.name, {**s.params, 'resume': True}),
+                                  o.namespace, env, tmp, log_suffix=f'.{respawns}')
+                    elif s.name.startswith('motor_'):
+                        pass
+                    elif s.name not in finishers or p.returncode != 0:
                         raise RuntimeError(f"node '{s.name}' exited with code {p.returncode}; stopping the graph. "
                                            f"Last lines of its log ({log}):\n    {sup.tail(log)}")
+                ended = [(s, p, log) for s, p, log in sup.children if p.poll() is not None]
                 if {s.name for s, _, _ in ended} >= finishers:
                     break
                 if timeout_s is not None and time.monotonic() - t0 > timeout_s:
