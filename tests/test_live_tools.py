@@ -169,25 +169,30 @@ def test_echo_once_gets_the_latched_loss_summary(live):
 
 
 def test_qos_matches_the_publishers(live):
-    """The QoS echo and monitor choose: transient local for the latched topics, reliable for step
-    topics (echo) and best effort for them in the monitor; an empty graph gets a compatible default."""
-    from rclpy.qos import DurabilityPolicy as D, ReliabilityPolicy as R
+    """Echo's QoS follows the publishers as ros2 topic echo's does (reliable / transient local when
+    every publisher is); the latched summary is reliable transient local; the monitor's sampling QoS
+    is best effort volatile keep-last 1, compatible with anything and never waited for."""
+    from rclpy.qos import DurabilityPolicy as D, QoSProfile, ReliabilityPolicy as R
 
-    from ev_bringup.introspect import Probe, matching_qos
+    from ev_bringup.introspect import Probe, matching_qos, sampling_qos
     with Probe('qos_probe', domain_id=int(live['ROS_DOMAIN_ID'])) as probe:
         probe.discover(30, need={f'{NS}/loss/summary', f'{NS}/odom'})
         summary = probe.publisher_qos(f'{NS}/loss/summary')
         odom = probe.publisher_qos(f'{NS}/odom')
     assert summary and odom
     q = matching_qos(summary)
-    assert (q.durability, q.reliability) == (D.TRANSIENT_LOCAL, R.RELIABLE)
-    q = matching_qos(summary, sample=True)
     assert (q.durability, q.reliability, q.depth) == (D.TRANSIENT_LOCAL, R.RELIABLE, 10)
     q = matching_qos(odom)
-    assert (q.durability, q.reliability) == (D.VOLATILE, R.RELIABLE)
-    q = matching_qos(odom, depth=1, sample=True)
+    assert q.reliability == odom[0].reliability == R.RELIABLE
+    assert q.durability == odom[0].durability           # volatile or transient local, as published
+    q = matching_qos(odom, durability='volatile', reliability='best_effort', depth=3)
+    assert (q.durability, q.reliability, q.depth) == (D.VOLATILE, R.BEST_EFFORT, 3)
+    mixed = [QoSProfile(depth=1, reliability=R.RELIABLE, durability=D.TRANSIENT_LOCAL),
+             QoSProfile(depth=1, reliability=R.BEST_EFFORT, durability=D.VOLATILE)]
+    q = matching_qos(mixed)
+    assert (q.durability, q.reliability) == (D.VOLATILE, R.BEST_EFFORT)
+    q = sampling_qos()
     assert (q.durability, q.reliability, q.depth) == (D.VOLATILE, R.BEST_EFFORT, 1)
-    assert matching_qos([], sample=True).reliability == R.BEST_EFFORT
 
 
 def test_field_paths_and_yaml_offline():

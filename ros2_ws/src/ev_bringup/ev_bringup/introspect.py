@@ -157,29 +157,38 @@ def message_class(type_name: str):
         raise IntrospectError(f'message type {type_name} is not installed in this environment') from None
 
 
-def matching_qos(publisher_qos, depth: int = 10, sample: bool = False):
-    """A subscription QoS compatible with every publisher, as ros2 topic echo chooses it:
-    reliable if all publishers are reliable, transient local if all are (latched topics give a late
-    joiner their last message). ``sample=True`` (the monitor): best effort for volatile topics, so
-    the subscription never makes a reliable keep-all writer wait; latched topics stay reliable
-    transient local (that is what delivers their stored message). Keep-last ``depth`` always."""
+def matching_qos(publisher_qos, depth: int = 10, reliability: str = 'auto', durability: str = 'auto'):
+    """A subscription QoS compatible with every publisher, chosen as ros2 topic echo chooses it:
+    reliable if all publishers are reliable, transient local if all are (a late joiner then gets
+    what the writers keep: the last message of a latched topic). ``reliability`` ('reliable',
+    'best_effort') and ``durability`` ('volatile', 'transient_local') override 'auto'. Keep-last
+    ``depth``."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    pubs = list(publisher_qos)
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(1, int(depth)),
                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-    pubs = list(publisher_qos)
-    if not pubs:
-        qos.reliability = ReliabilityPolicy.BEST_EFFORT if sample else ReliabilityPolicy.RELIABLE
-        return qos
-    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
-    latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
-    if latched and reliable:
-        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
-        qos.reliability = ReliabilityPolicy.RELIABLE
-    elif reliable and not sample:
-        qos.reliability = ReliabilityPolicy.RELIABLE
+    if reliability == 'auto':
+        if pubs and not all(p.reliability == ReliabilityPolicy.RELIABLE for p in pubs):
+            qos.reliability = ReliabilityPolicy.BEST_EFFORT
     else:
-        qos.reliability = ReliabilityPolicy.BEST_EFFORT
+        qos.reliability = {'reliable': ReliabilityPolicy.RELIABLE,
+                           'best_effort': ReliabilityPolicy.BEST_EFFORT}[reliability]
+    if durability == 'auto':
+        if pubs and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs):
+            qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    else:
+        qos.durability = {'volatile': DurabilityPolicy.VOLATILE,
+                          'transient_local': DurabilityPolicy.TRANSIENT_LOCAL}[durability]
     return qos
+
+
+def sampling_qos(depth: int = 1):
+    """What the monitor samples step topics with: best effort, volatile, keep-last ``depth``.
+    Compatible with any publisher; the writer never waits for it nor resends to it, and it gets
+    no history on matching, only the live stream."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(1, int(depth)),
+                      reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
 
 
 # ---------------------------------------------------------------------------------- messages

@@ -17,6 +17,11 @@ def add_arguments(p):
     p.add_argument('--timeout', type=float, default=None,
                    help='give up (exit 1) if no message has arrived after this many seconds')
     p.add_argument('--qos-depth', type=int, default=10, help='subscription history depth (default 10)')
+    p.add_argument('--qos-reliability', choices=('auto', 'reliable', 'best_effort'), default='auto',
+                   help='auto (default): reliable if every publisher is')
+    p.add_argument('--qos-durability', choices=('auto', 'volatile', 'transient_local'), default='auto',
+                   help='auto (default): transient local if every publisher is, so a latched topic gives '
+                   'its last message (and a topic whose writers keep history gives that history first)')
     p.add_argument('--network', action='store_true', help='discover beyond this machine (default: loopback only)')
 
 
@@ -31,7 +36,8 @@ def main(args) -> int:
     try:
         with Probe('ev_echo', loopback=not args.network) as probe:
             cls = message_class(probe.topic_type(topic, args.wait))
-            qos = matching_qos(probe.publisher_qos(topic), depth=args.qos_depth)
+            qos = matching_qos(probe.publisher_qos(topic), depth=args.qos_depth,
+                               reliability=args.qos_reliability, durability=args.qos_durability)
             queue = []
             probe.subscribe(topic, cls, qos, queue.append)
             start = time.monotonic()

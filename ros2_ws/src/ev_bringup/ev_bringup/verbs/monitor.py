@@ -4,11 +4,11 @@ Per motor torque, speed, loss by component and efficiency (motors/<w>/state); ba
 current, power and SOC (battery); cumulative energy by component (loss/summary); split ratio and
 tracking error (vcu/status); sim time (clock); each node's diagnostics (diagnostics).
 
-The monitor only samples: every subscription is keep-last (depth 1; best effort for the step
-topics, so a reliable keep-all writer never waits for it) and is read by taking the newest message
-once per frame, without an executor, so a lockstep graph runs exactly as without it. Topics are
-subscribed as their publishers appear, with QoS matched to them (latched loss/summary: reliable
-transient local, so a finished graph still shows its final summary).
+The monitor only samples: step topics are subscribed best effort, volatile, keep-last 1 (a
+reliable writer never waits for it nor resends to it) and read by taking the newest message once
+per frame, without an executor, so a lockstep graph runs exactly as without it. Topics are
+subscribed as their publishers appear; loss/summary and cycle/event get QoS matched to their
+publishers (reliable transient local: a finished graph still shows its final summary).
 
 On a terminal the frame is redrawn in place (cursor home, each line overwritten and cleared to its
 end, the rest of the screen cleared): no full-screen clear per frame, so no flicker. Ctrl-C or q
@@ -55,6 +55,7 @@ class Dashboard:
                'diagnostics': DIAG_TOPIC}
         self.topics = {k: resolve_topic(t, namespace) for k, t in rel.items()}
         self.depth = {'diagnostics': 100}
+        self.latched = {'summary', 'event'}     # their last message matters: QoS matched (transient local)
         self.subs: dict[str, object] = {}
         self.latest: dict[str, object] = {}
         self.diag: dict[str, tuple[int, str]] = {}
@@ -64,7 +65,7 @@ class Dashboard:
 
     def connect(self):
         """Subscribe to each topic whose publishers are discovered (QoS matched to them)."""
-        from ..introspect import matching_qos, message_class
+        from ..introspect import matching_qos, message_class, sampling_qos
         for key, topic in self.topics.items():
             if key in self.subs:
                 continue
@@ -72,7 +73,9 @@ class Dashboard:
             if not infos:
                 continue
             cls = message_class(infos[0].topic_type)
-            qos = matching_qos([i.qos_profile for i in infos], depth=self.depth.get(key, 1), sample=True)
+            depth = self.depth.get(key, 1)
+            qos = (matching_qos([i.qos_profile for i in infos], depth=depth) if key in self.latched
+                   else sampling_qos(depth))
             self.subs[key] = self.probe.subscribe(topic, cls, qos)
 
     def sample(self):
