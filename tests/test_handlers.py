@@ -100,7 +100,7 @@ def garbage_for_motor(draw, k):
     if kind == 'cmd_past':
         return 'command', command(k - draw(st.integers(2, 50)), t=draw(st.floats(-500, 500)))
     if kind == 'cmd_future':
-        return 'command', command(k + draw(st.integers(5, 10**6)), t=draw(st.floats(-500, 500)))
+        return 'command', command(k + draw(st.integers(1005, 10**6)), t=draw(st.floats(-500, 500)))
     if kind == 'cmd_dup':
         return 'command_late', command(k, t=draw(st.floats(-500, 500)))
     if kind == 'js_nan':
@@ -213,7 +213,7 @@ def garbage_for_vcu(draw, k):
     if kind == 'ref_past':
         return 'reference', reference(k - draw(st.integers(2, 40)), v=draw(st.floats(0, 40)))
     if kind == 'ref_future':
-        return 'reference', reference(k + draw(st.integers(5, 10**5)), v=draw(st.floats(0, 40)))
+        return 'reference', reference(k + draw(st.integers(1005, 10**5)), v=draw(st.floats(0, 40)))
     if kind == 'ref_names':
         return 'reference', js(k * DT_NS, ['speed'] * 7, position=[1.0] * 7)
     if kind == 'js_nan':
@@ -223,7 +223,7 @@ def garbage_for_vcu(draw, k):
     if kind == 'js_len':
         return 'joint_states', js(k * DT_NS, C.WHEEL_JOINTS, velocity=[1.0] * draw(st.integers(0, 3)))
     if kind == 'js_future':
-        return 'joint_states', wheels(k + draw(st.integers(5, 10**5)))
+        return 'joint_states', wheels(k + draw(st.integers(1005, 10**5)))
     if kind == 'mj_nan':
         return 'motors/fl/joint_state', js(k * DT_NS, ['fl_wheel_joint'], position=[0.0], velocity=[0.0],
                                            effort=[draw(bad_value)])

@@ -101,6 +101,9 @@ class CyclePlayer(Node):
             have = self.count_subscribers(self.resolve_topic_name(topic))
             if have < n:
                 out.append(f'{topic} ({have}/{n} subscribers)')
+        matched = self.pub_ref.get_subscription_count()      # seen from this writer: matched
+        if matched < need[C.REFERENCE] and not any(m.startswith(C.REFERENCE + ' ') for m in out):
+            out.append(f'{C.REFERENCE} ({matched}/{need[C.REFERENCE]} matched)')
         return out
 
     def check_ready(self):

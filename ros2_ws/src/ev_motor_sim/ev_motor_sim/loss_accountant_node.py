@@ -8,6 +8,7 @@ import dataclasses
 import json
 import os
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
@@ -49,7 +50,9 @@ class LossAccountantNode(Node):
         self.resume = self.declare_parameter('resume', False, ParameterDescriptor(
             description='start from checkpoint_json (and append to timeseries_csv) after a crash', **ro)).value
         self.period_s = float_param(self, 'summary_period_s', 1.0, 'summary period in sim time', 0.0, 1e6)
-        self.missing_after_steps = 3
+        self.missing_after_steps = 10     # a state this many steps and ...
+        self.missing_after_s = 2.0        # ... this many wall seconds overdue will not come
+        self.vcu_wall: dict[int, float] = {}
         self.meta = {k: self.declare_parameter(k, '', ParameterDescriptor(description=f'{k} label for the summary', **ro)).value
                      for k in ('cycle', 'strategy', 'front', 'rear')}
         self.core = CL.Accountant(battery, vehicle.wheel_radius_m)
@@ -89,6 +92,7 @@ class LossAccountantNode(Node):
             self.create_subscription(JointState, t, g(lambda m, w=w: self.on_motor(w, m), t), C.STEP_QOS)
         self.create_subscription(JointState, C.VCU_STATUS, g(self.on_vcu, C.VCU_STATUS), C.STEP_QOS)
         self.create_subscription(Header, C.CYCLE_EVENT, g(self.on_event, C.CYCLE_EVENT), C.LATCHED_QOS)
+        self.create_timer(0.5, self.try_add)      # steps held for a silent motor go on after missing_after_s
 
     # --- inputs -------------------------------------------------------------------------
     def on_motor(self, wheel: str, msg: JointState):
@@ -107,7 +111,9 @@ class LossAccountantNode(Node):
         v = dict(zip(C.VCU_FIELDS, vals))
         if not v['step_s'] > 0.0:
             raise X.ContractError(f"step_s = {v['step_s']} must be > 0")
-        self.vcu.setdefault(ns, v)
+        if ns not in self.vcu:
+            self.vcu[ns] = v
+            self.vcu_wall[ns] = time.monotonic()
         self.try_add()
 
     def on_event(self, msg: Header):
@@ -118,8 +124,10 @@ class LossAccountantNode(Node):
     # --- steps --------------------------------------------------------------------------
     def try_add(self):
         """Add complete steps in stamp order: the VCU status and the states of the motors it
-        counts as available. A motor state still missing when a status three steps later is in
-        will not come (the plant went on without that motor): the motor counts as failed."""
+        counts as available. A motor state still missing when a status ten steps later is in and
+        two wall seconds have passed will not come (the plant went on without that motor): the
+        motor counts as failed for that step. (Both conditions: a late-joining accountant gets
+        each writer's history in a burst, so step order across topics says nothing then.)"""
         while self.vcu:
             ns = min(self.vcu)
             vcu = self.vcu[ns]
@@ -128,13 +136,14 @@ class LossAccountantNode(Node):
             missing = [w for w, a in zip(C.WHEELS, avail) if a and w not in states]
             if missing:
                 horizon = ns + self.missing_after_steps * int(round(vcu['step_s'] * X.NS))
-                if max(self.vcu) < horizon:
+                if max(self.vcu) < horizon or time.monotonic() - self.vcu_wall[ns] < self.missing_after_s:
                     break
             self.add_step(ns, vcu, states, avail, missing)
         self.maybe_finish()
 
     def add_step(self, ns: int, vcu: dict, states: dict, avail: list[bool], missing: list[str]):
         del self.vcu[ns]
+        self.vcu_wall.pop(ns, None)
         self.motors.pop(ns, None)
         dt = vcu['step_s']
         t_s = ns / X.NS

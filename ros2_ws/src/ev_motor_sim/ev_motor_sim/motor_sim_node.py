@@ -57,8 +57,7 @@ class MotorSimNode(Node):
         self.window.check(ns, 'command')
         if ns in self.commands:
             self.diag.flag(OK, 'duplicate command', 'duplicate command ignored (first one kept)')
-            return
-        self.commands[ns] = motor[self.index]
+        self.commands.setdefault(ns, motor[self.index])
         self.try_respond(ns)
 
     def on_joint_states(self, msg: JointState):
@@ -69,6 +68,7 @@ class MotorSimNode(Node):
             return
         self.window.check(ns, 'joint_states')
         if ns in self.speeds:
+            self.try_respond(ns)
             return
         self.speeds[ns] = speed
         if self.pending and ns > self.pending[0]:

@@ -14,10 +14,15 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 WHEELS = ('fl', 'fr', 'rl', 'rr')
 WHEEL_JOINTS = tuple(f'{w}_wheel_joint' for w in WHEELS)
 
-# Lockstep topics must not lose a message: reliable, keep-all (bounded by one step in flight in
-# lockstep; in realtime mode a slow subscriber cannot make the writer drop samples).
-STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+# Step topics: reliable, and the writer keeps its last STEP_HISTORY samples for readers that match
+# late (transient local). DDS discovery is pairwise: a reader the player already counts may not be
+# matched with every writer yet, and a volatile sample sent before the match never reaches it;
+# with this history it arrives on the match. In lockstep every reader is within a few steps of
+# the writer (the handshake), so nothing is overwritten; a slow extra subscriber (ev echo) loses
+# old samples instead of stalling the graph.
+STEP_HISTORY = 1000
+STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STEP_HISTORY, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # /clock as ROS publishes it (subscribers may be best effort, e.g. rclpy's TimeSource).
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 # Summaries and the end-of-cycle event: late joiners (ev echo, a recorder) get the last one.

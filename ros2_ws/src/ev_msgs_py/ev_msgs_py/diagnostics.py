@@ -132,10 +132,12 @@ class Diagnostics:
 
 class StepWindow:
     """Which stamps a node accepts: not older than its current step (stale or duplicate), not
-    more than ``ahead_steps`` steps beyond it (from the future). Before the first step any
-    stamp is accepted."""
+    more than ``ahead_steps`` steps beyond it (from the future: this bounds what a node buffers).
+    In realtime mode a graph that falls behind the player's clock buffers the steps it has yet
+    to do, so the window is as deep as the topics' history (contract.STEP_HISTORY). Before the
+    first step any stamp is accepted."""
 
-    def __init__(self, ahead_steps: int = 3):
+    def __init__(self, ahead_steps: int = C.STEP_HISTORY):
         self.ahead_steps = ahead_steps
         self.current_ns: int | None = None
         self.dt_ns: int | None = None

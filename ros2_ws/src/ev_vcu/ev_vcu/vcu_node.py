@@ -18,6 +18,9 @@ from ev_msgs_py.node_main import run_node
 from ev_msgs_py.params_ros import declare_section, float_param, tunable
 
 
+START_GRACE_STEPS = 50       # a motor never heard of is failed only after this many steps + motor_stale_steps
+
+
 class VcuNode(Node):
     def __init__(self, node_name: str = 'vcu', **kwargs):
         super().__init__(node_name, **kwargs)
@@ -51,6 +54,7 @@ class VcuNode(Node):
         self.last: tuple[int, JointState, JointState] | None = None
         self._cmd = self._status = None          # the outgoing messages, refilled each step
         self.answered: list[int | None] = [None] * 4   # last step stamp each motor answered
+        self.first_ns: int | None = None
         self.window = StepWindow()
         self.diag = Diagnostics(self)
         self.pub_cmd = self.create_publisher(JointState, C.COMMAND, C.STEP_QOS)
@@ -88,8 +92,7 @@ class VcuNode(Node):
             raise ContractError(f'step_s = {ref[2]} must be > 0')
         if ns in self.refs:
             self.diag.flag(OK, 'duplicate reference', 'duplicate reference ignored')
-            return
-        self.refs[ns] = ref
+        self.refs.setdefault(ns, ref)
         self.try_step(ns)
 
     def on_wheels(self, msg: JointState):
@@ -99,9 +102,7 @@ class VcuNode(Node):
             return
         self.window.check(ns, 'joint_states')
         speed = X.read_wheel_speeds(msg) * self.radius_m
-        if ns in self.odom:
-            return
-        self.odom[ns] = speed
+        self.odom.setdefault(ns, speed)
         self.try_step(ns)
 
     def on_motor_joint(self, i: int, msg: JointState):
@@ -116,8 +117,10 @@ class VcuNode(Node):
             if not self.core.available[i]:
                 continue
             last = self.answered[i]
-            if last is None:
-                self.answered[i] = last = ns - dt_ns      # counts from the first step
+            if last is None:                # never heard of: counts from the first step, with a
+                if self.first_ns is None:   # grace for start-up discovery
+                    self.first_ns = ns
+                last = self.first_ns + (START_GRACE_STEPS - 1) * dt_ns
             missed = (ns - last) // dt_ns - 1
             if missed >= self.stale_steps:
                 self.core.mark_failed(i)

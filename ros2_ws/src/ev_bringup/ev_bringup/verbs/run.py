@@ -36,6 +36,9 @@ def add_arguments(p):
                    help='with --record: only these graph topics (relative names; default all)')
     p.add_argument('--timeout', type=float, default=None, help='give up after this many wall seconds')
     p.add_argument('--json', action='store_true', help='print the summary as one JSON object')
+    p.add_argument('-p', '--param', action='append', default=[], metavar='NODE:NAME:=VALUE',
+                   help='set one node parameter, e.g. vehicle_sim:motor_timeout_s:=0.3 or '
+                        'vcu:kp_nm_per_mps:=200 (repeatable; VALUE is YAML: number, true/false, text)')
 
 
 def options(args):
@@ -46,7 +49,30 @@ def options(args):
                         namespace=args.namespace, summary_json=os.path.abspath(args.summary_json) if args.summary_json else '',
                         timeseries_csv=os.path.abspath(args.timeseries_csv) if args.timeseries_csv else '',
                         record_dir=os.path.abspath(args.record) if args.record else '',
-                        record_storage=args.storage, record_topics=list(args.topics or []))
+                        record_storage=args.storage, record_topics=list(args.topics or []),
+                        extra=parse_params(args.param))
+
+
+def parse_params(items: list[str]) -> dict:
+    """``NODE:NAME:=VALUE`` items -> {node: {name: value}}; VALUE parsed as YAML (safely)."""
+    import yaml
+    from ..graph import NODE_NAMES
+    out: dict = {}
+    for item in items:
+        head, sep, text = item.partition(':=')
+        node, _, name = head.partition(':')
+        if not sep or not node or not name:
+            raise ValueError(f'--param {item!r}: expected NODE:NAME:=VALUE, e.g. vehicle_sim:motor_timeout_s:=0.3')
+        if node not in NODE_NAMES:
+            raise ValueError(f"--param {item!r}: no node '{node}' in the graph (nodes: {', '.join(NODE_NAMES)})")
+        try:
+            value = yaml.safe_load(text) if text else ''
+        except yaml.YAMLError as exc:
+            raise ValueError(f'--param {item!r}: value is not YAML: {exc}') from None
+        if not isinstance(value, (bool, int, float, str)):
+            raise ValueError(f'--param {item!r}: value must be a number, true/false or text')
+        out.setdefault(node, {})[name] = value      # as ros2 run -p: 1 is an integer, 1.0 a double
+    return out
 
 
 def resolve_cycle(args):

@@ -1,0 +1,202 @@
+"""Faults on the real graph (issue 6): a motor process killed mid-cycle is survived; the loss
+accountant killed with SIGKILL loses at most its last sim second and resumes from its checkpoint;
+SIGINT/SIGTERM to `ev run` stop everything within 5 s with complete, readable outputs; ten cycles
+back to back give identical per-cycle losses with bounded memory.
+
+Progress is followed by polling files the graph writes (the accountant's CSV is flushed every sim
+second) or a clock subscriber; never by sleeping a guessed time.
+"""
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+VENV = Path(sys.executable).parent.parent
+EV = str(VENV / 'bin' / 'ev')
+MPH_2 = 2 * 0.44704
+
+
+def ev_run(env, *args, **kw):
+    return subprocess.Popen([EV, 'run', '--json', '--timeout', '400', *args], env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, **kw)
+
+
+def finish(p, timeout=500):
+    out, err = p.communicate(timeout=timeout)
+    assert p.returncode == 0, err[-3000:]
+    return json.loads(out), err
+
+
+def csv_rows(path):
+    try:
+        with open(path, newline='') as f:
+            rows = list(csv.reader(f))
+    except OSError:
+        return None, []
+    if not rows:
+        return None, []
+    return rows[0], [r for r in rows[1:] if len(r) == len(rows[0])]
+
+
+def wait_until(pred, timeout_s, what, proc=None):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return
+        if proc is not None and proc.poll() is not None:
+            pytest.fail(f'ev run ended ({proc.returncode}) before {what}: {proc.stderr.read()[-2000:]}')
+        time.sleep(0.05)
+    pytest.fail(f'timed out after {timeout_s} s waiting for {what}')
+
+
+def sim_time_in_csv(path) -> float:
+    _, rows = csv_rows(path)
+    return float(rows[-1][0]) if rows else -1.0
+
+
+def child_pid(parent: int, node: str) -> int:
+    """The pid of the child of ``parent`` running ``node`` (its --ros-args remap names it)."""
+    for d in os.listdir('/proc'):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f'/proc/{d}/stat') as f:
+                ppid = int(f.read().rsplit(')', 1)[1].split()[1])
+            with open(f'/proc/{d}/cmdline', 'rb') as f:
+                cmd = f.read().split(b'\0')
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == parent and f'__node:={node}'.encode() in cmd:
+            return int(d)
+    raise LookupError(f'no child {node} of {parent}')
+
+
+def healthy(max_steps):
+    from ev_core.closed_loop import simulate
+    from ev_core.cycles import load_cycle
+    from ev_core.params import load_battery, load_inverter, load_motor, load_vehicle
+    return simulate(load_cycle('udds').scaled(0.5), load_vehicle(), load_battery(), load_motor('pmsm1'),
+                    load_motor('pmsm2'), load_inverter(), 'elrs', 0.1, max_steps=max_steps)[0]
+
+
+# ------------------------------------------------------------------------ motor failure
+@pytest.fixture(scope='module')
+def motor_killed(tmp_path_factory, domains):
+    tmp = tmp_path_factory.mktemp('motor_fail')
+    steps, kill_after_s = 2500, 120.0
+    p = ev_run(domains.set(domains.next_id()), '--processes', '--max-steps', str(steps),
+               '--timeseries-csv', str(tmp / 'ts.csv'), '-p', 'vehicle_sim:motor_timeout_s:=0.3')
+    try:
+        wait_until(lambda: sim_time_in_csv(tmp / 'ts.csv') >= kill_after_s, 200, f'sim time {kill_after_s} s', p)
+        t_kill = sim_time_in_csv(tmp / 'ts.csv')
+        os.kill(child_pid(p.pid, 'motor_rl'), signal.SIGKILL)
+        summary, err = finish(p)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    head, rows = csv_rows(tmp / 'ts.csv')
+    ts = {h: np.array([float(r[i]) for r in rows]) for i, h in enumerate(head)}
+    return {'summary': summary, 'stderr': err, 't_kill': t_kill, 'ts': ts, 'steps': steps,
+            'healthy': healthy(steps)}
+
+
+def test_a_killed_motor_is_survived_and_recorded(motor_killed):
+    s, ts = motor_killed['summary'], motor_killed['ts']
+    assert s['steps'] == motor_killed['steps'] and s['complete'] is True
+    assert "node 'motor_rl' exited" in motor_killed['stderr']
+    failed = [f for f in s['faults'] if f['component'] == 'rl' and f['fault'] == 'failed']
+    assert len(failed) == 1, s['faults']
+    t_fail = failed[0]['time_s']
+    # detected within motor_stale_steps (3) steps of the last answer, which came after t_kill - 1 s
+    assert motor_killed['t_kill'] - 1.0 <= t_fail <= motor_killed['t_kill'] + 2.0, (t_fail, motor_killed['t_kill'])
+    after = ts['time_s'] >= t_fail
+    assert np.all(ts['rl_available'][after] == 0.0) and np.all(ts['rl_available'][~after] == 1.0)
+    assert np.all(ts['rl_torque_nm'][after] <= 0.0)            # no drive, only open-circuit drag
+    print(f"\nmotor rl killed at sim {motor_killed['t_kill']:.1f} s, marked failed at {t_fail:.1f} s")
+
+
+def test_after_a_motor_failure_tracking_stays_in_tolerance_where_the_others_can(motor_killed):
+    ts = motor_killed['ts']
+    t, err, unmet = ts['time_s'], np.abs(ts['tracking_error_mps']), ts['unmet_nm']
+    limited = unmet > 1e-9
+    ok = (err <= MPH_2) | limited
+    print(f'\nwith a failed motor: max tracking error {err.max():.3f} m/s, RMS {math.sqrt(np.mean(err ** 2)):.4f} m/s, '
+          f'{int(limited.sum())} steps limit-bound')
+    assert ok.all(), t[~ok][:10]
+
+
+def test_a_motor_failure_costs_energy_and_the_balance_still_closes(motor_killed):
+    s, h = motor_killed['summary'], motor_killed['healthy']
+    e = s['energy_j']
+    assert abs(s['balance_residual_j']) <= 1e-6 * e['battery_chemical']
+    print(f"\n2500 steps: total loss {e['total_loss'] / 1e3:.2f} kJ with rl failed vs {h['energy_j']['total_loss'] / 1e3:.2f} kJ healthy "
+          f"(+{100 * (e['total_loss'] / h['energy_j']['total_loss'] - 1):.2f} %)")
+    assert e['total_loss'] > h['energy_j']['total_loss']
+
+
+# ------------------------------------------------------------------------ accountant crash
+def test_sigkilled_accountant_loses_at_most_a_second_and_resumes(tmp_path, domains):
+    env = domains.set(domains.next_id())
+    summary_path, ts_path = tmp_path / 'summary.json', tmp_path / 'ts.csv'
+    ckpt = Path(str(summary_path) + '.checkpoint.json')
+    p = ev_run(env, '--processes', '--mode', 'realtime', '--realtime-factor', '10', '--max-steps', '1200',
+               '--summary-json', str(summary_path), '--timeseries-csv', str(ts_path))
+    from ev_msgs_py import contract as C
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('test_watch', context=ctx)
+    latest = {'ns': -1}       # the last step the accountant's input (vcu/status) reached
+    node.create_subscription(JointState, C.VCU_STATUS,
+                             lambda m: latest.update(ns=m.header.stamp.sec * 10**9 + m.header.stamp.nanosec),
+                             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        def at(sim_s):
+            ex.spin_once(timeout_sec=0.05)
+            return latest['ns'] >= sim_s * 1e9
+        wait_until(lambda: at(40.0), 200, 'sim time 40 s', p)
+        os.kill(child_pid(p.pid, 'loss_accountant'), signal.SIGKILL)
+        t_kill = latest['ns'] / 1e9
+        with open(ckpt) as f:
+            state = json.load(f)
+        t_ckpt = state['last_end_ns'] / 1e9
+        _, rows = csv_rows(ts_path)
+        summary, err = finish(p)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    print(f'\naccountant killed at sim {t_kill:.2f} s; its checkpoint reached {t_ckpt:.2f} s; CSV rows {len(rows)}')
+    # the incremental record lost at most the last sim second (+ one step in flight)
+    assert t_kill - 1.0 - 0.1 - 1e-9 <= t_ckpt <= t_kill + 0.1 + 1e-9
+    assert len(rows) >= state['csv_rows'] and float(rows[state['csv_rows'] - 1][0]) == pytest.approx(t_ckpt - 0.1)
+    assert 'restarting it from its checkpoint' in err
+    kinds = [(f['component'], f['fault']) for f in summary['faults']]
+    assert kinds == [('accountant', 'restarted')], summary['faults']
+    # the restarted accountant resumes from the checkpoint and, as the step topics keep a history
+    # for late-joining readers (contract.STEP_HISTORY), gets every step since: nothing is lost
+    head, rows = csv_rows(ts_path)
+    t = np.array([float(r[0]) for r in rows])
+    assert len(t) == 1200 and np.allclose(np.diff(t), 0.1) and t[0] == 0.0
+    assert summary['complete'] is True and summary['sim_end_s'] == pytest.approx(120.0)
+    h = healthy(1200)
+    for k, v in h['energy_j'].items():
+        assert summary['energy_j'][k] == pytest.approx(v, rel=1e-9, abs=1e-9), k
+    assert summary['steps'] == 1200
