@@ -60,6 +60,7 @@ class Dashboard:
         self.latest: dict[str, object] = {}
         self.diag: dict[str, tuple[int, str]] = {}
         self.taken = 0
+        self.diag_publishers = 0
         self.rtf = None
         self._rtf_ref = None     # (wall, sim) some seconds ago
 
@@ -77,6 +78,8 @@ class Dashboard:
             qos = (matching_qos([i.qos_profile for i in infos], depth=depth) if key in self.latched
                    else sampling_qos(depth))
             self.subs[key] = self.probe.subscribe(topic, cls, qos)
+            if key == 'diagnostics':
+                self.diag_publishers = len(infos)
 
     def sample(self):
         from ..introspect import take_all
@@ -109,8 +112,11 @@ class Dashboard:
                 self._rtf_ref = (now, t)
 
     def ready(self) -> bool:
+        """Every panel has data: motors, battery, VCU, clock; the summary and a status from every
+        diagnostics publisher if the graph has them."""
         need = [f'motor_{w}' for w in self.wheels] + ['battery', 'vcu', 'clock']
-        return all(k in self.latest for k in need)
+        need += [k for k in ('summary',) if k in self.subs]
+        return all(k in self.latest for k in need) and len(self.diag) >= self.diag_publishers
 
     def sim_time(self):
         from ..introspect import stamp_s
@@ -196,7 +202,7 @@ class Dashboard:
         out.extend(self._energy_lines())
         out.append('')
         out.extend(self._diag_lines())
-        return out
+        return [ln.rstrip() for ln in out]
 
     def _energy_lines(self) -> list[str]:
         arr = self.latest.get('summary')
