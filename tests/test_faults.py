@@ -200,3 +200,62 @@ def test_sigkilled_accountant_loses_at_most_a_second_and_resumes(tmp_path, domai
     for k, v in h['energy_j'].items():
         assert summary['energy_j'][k] == pytest.approx(v, rel=1e-9, abs=1e-9), k
     assert summary['steps'] == 1200
+
+
+# ------------------------------------------------------------------------ soak
+def test_ten_cycles_back_to_back_give_identical_losses_in_bounded_memory(domains):
+    """Ten halved UDDS in one composed graph: every cycle loses the same energy to 1e-9, and the
+    process's resident memory grows < 10 % from the end of cycle 2 to the end of cycle 10."""
+    p = ev_run(domains.set(domains.next_id()), '--loops', '10', '--timeout', '1500')
+    summary, _ = finish(p, timeout=1600)
+    loops = summary['loops']
+    assert [lp['loop'] for lp in loops] == list(range(10)) and all(lp['steps'] == 13690 for lp in loops)
+    first = loops[0]['energy_j']
+    for lp in loops[1:]:
+        for k, v in first.items():
+            assert lp['energy_j'][k] == pytest.approx(v, rel=1e-9, abs=1e-6), (lp['loop'], k)
+    rss = [lp['rss_mb'] for lp in loops]
+    growth = rss[9] / rss[1] - 1.0
+    print(f"\n10 loops: total loss per loop {first['total_loss'] / 1e3:.3f} kJ (spread "
+          f"{max(lp['energy_j']['total_loss'] for lp in loops) - min(lp['energy_j']['total_loss'] for lp in loops):.2e} J); "
+          f"RSS {', '.join(f'{r:.0f}' for r in rss)} MB; growth cycle 2 -> 10 {100 * growth:+.2f} %")
+    assert growth < 0.10
+
+
+# ------------------------------------------------------------------------ clean shutdown
+@pytest.mark.parametrize('processes', [False, True], ids=['composed', 'processes'])
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_a_signal_to_ev_run_stops_everything_within_5_s_and_keeps_the_results(tmp_path, domains, sig, processes):
+    summary_path, ts_path = tmp_path / 'summary.json', tmp_path / 'ts.csv'
+    args = ['--mode', 'realtime', '--realtime-factor', '10', '--summary-json', str(summary_path),
+            '--timeseries-csv', str(ts_path)] + (['--processes'] if processes else [])
+    p = ev_run(domains.set(domains.next_id()), *args)
+    try:
+        wait_until(lambda: sim_time_in_csv(ts_path) >= 5.0, 200, 'sim time 5 s', p)
+        t0 = time.monotonic()
+        p.send_signal(sig)
+        p.wait(timeout=10)
+        took = time.monotonic() - t0
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    err = p.stderr.read()
+    assert took < 5.0 and p.returncode == 130, (took, p.returncode, err[-1500:])
+    children = [d for d in os.listdir('/proc') if d.isdigit() and _ppid(d) == p.pid]
+    assert children == []
+    with open(summary_path) as f:
+        s = json.load(f)
+    assert s['complete'] is False and s['steps'] > 50
+    head, rows = csv_rows(ts_path)
+    assert len(rows) == s['steps'] and float(rows[-1][0]) == pytest.approx(s['sim_end_s'] - 0.1)
+    print(f'\n{signal.Signals(sig).name} ({"processes" if processes else "composed"}): exit 130 after {took:.2f} s; '
+          f'partial summary at {s["sim_end_s"]:.1f} s, {len(rows)} CSV rows')
+
+
+def _ppid(pid: str) -> int:
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return int(f.read().rsplit(')', 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return -1

@@ -270,7 +270,11 @@ class LossAccountantNode(Node):
             write_json_atomic(self.summary_json, self.final)
         self.checkpoint()
         self.close_csv()
-        self.pub_summary.publish(X.summary_array(self.last_end_ns or 0, 'loss_accountant', self.final, final=True))
+        try:
+            self.pub_summary.publish(X.summary_array(self.last_end_ns or 0, 'loss_accountant', self.final, final=True))
+        except Exception:           # shutting down: the context may be gone; the files are written
+            if complete:
+                raise
         e = self.final['energy_j']
         self.get_logger().info(f"{'final' if complete else 'interrupted'}: total loss {e['total_loss'] / 1e3:.2f} kJ "
                                f"over {self.final['sim_end_s']:.1f} s, tracking RMS {self.final['tracking_rms_error_mps']:.4f} m/s")
