@@ -155,6 +155,21 @@ def test_echo_field_selects_a_sub_field_of_odom(live):
     assert r.returncode == 2 and "no field 'nope'" in r.stderr
 
 
+def test_echo_once_on_a_step_topic_is_live_not_history(live):
+    """Step topics keep a transient-local history for late-matched graph nodes; echo reads them
+    volatile, so --once prints a message from now, not the oldest kept one."""
+    from ev_bringup.introspect import contract_durability
+    assert contract_durability(f'{NS}/odom') == contract_durability('/motors/fl/state') == 'volatile'
+    assert contract_durability(f'{NS}/loss/summary') == contract_durability('/other/topic') == 'auto'
+    r = ev(live, 'echo', 'clock', '--once', '--field', 'clock', '--namespace', NS)
+    (c,) = docs(r.stdout)
+    r = ev(live, 'echo', 'odom', '--once', '--field', 'header.stamp', '--namespace', NS)
+    (o,) = docs(r.stdout)
+    t_clock, t_odom = c['sec'] + 1e-9 * c['nanosec'], o['sec'] + 1e-9 * o['nanosec']
+    print(f'\nclock {t_clock:.1f} s, then odom stamp {t_odom:.1f} s')
+    assert t_clock > 0 and t_odom >= t_clock
+
+
 def test_echo_once_gets_the_latched_loss_summary(live):
     r = ev(live, 'echo', 'loss/summary', '--once', '--namespace', NS)
     assert r.returncode == 0, r.stderr

@@ -182,6 +182,19 @@ def matching_qos(publisher_qos, depth: int = 10, reliability: str = 'auto', dura
     return qos
 
 
+def contract_durability(topic: str) -> str:
+    """'auto' (match the publishers) or 'volatile' for ``topic`` (any namespace). The graph's step
+    topics keep a transient-local history for late-matched graph nodes; a viewer wants the live
+    stream, not that history, so they are read volatile. The latched topics (loss/summary,
+    cycle/event) and topics outside the contract follow the publishers."""
+    from ev_msgs_py import contract as C
+    latched = {C.SUMMARY, C.CYCLE_EVENT}
+    for rel in C.TOPIC_TYPES:
+        if rel not in latched and (topic == '/' + rel or topic.endswith('/' + rel)):
+            return 'volatile'
+    return 'auto'
+
+
 def sampling_qos(depth: int = 1):
     """What the monitor samples step topics with: best effort, volatile, keep-last ``depth``.
     Compatible with any publisher; the writer never waits for it nor resends to it, and it gets

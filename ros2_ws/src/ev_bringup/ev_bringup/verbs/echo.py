@@ -20,8 +20,9 @@ def add_arguments(p):
     p.add_argument('--qos-reliability', choices=('auto', 'reliable', 'best_effort'), default='auto',
                    help='auto (default): reliable if every publisher is')
     p.add_argument('--qos-durability', choices=('auto', 'volatile', 'transient_local'), default='auto',
-                   help='auto (default): transient local if every publisher is, so a latched topic gives '
-                   'its last message (and a topic whose writers keep history gives that history first)')
+                   help='auto (default): transient local if every publisher is, so a latched topic gives its '
+                   'last message at once; the graph\'s step topics are read volatile (the live stream, not '
+                   'the history their writers keep for late-matched nodes)')
     p.add_argument('--network', action='store_true', help='discover beyond this machine (default: loopback only)')
 
 
@@ -29,7 +30,8 @@ def main(args) -> int:
     import sys
     import time
 
-    from ..introspect import Probe, labelled_view, matching_qos, message_class, resolve_topic, select_field, to_yaml
+    from ..introspect import (Probe, contract_durability, labelled_view, matching_qos, message_class,
+                              resolve_topic, select_field, to_yaml)
     count = 1 if args.once else max(0, args.count)
     topic = resolve_topic(args.topic, args.namespace)
     printed = 0
@@ -37,7 +39,9 @@ def main(args) -> int:
         with Probe('ev_echo', loopback=not args.network) as probe:
             cls = message_class(probe.topic_type(topic, args.wait))
             qos = matching_qos(probe.publisher_qos(topic), depth=args.qos_depth,
-                               reliability=args.qos_reliability, durability=args.qos_durability)
+                               reliability=args.qos_reliability,
+                               durability=contract_durability(topic) if args.qos_durability == 'auto'
+                               else args.qos_durability)
             queue = []
             probe.subscribe(topic, cls, qos, queue.append)
             start = time.monotonic()
