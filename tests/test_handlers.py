@@ -151,7 +151,8 @@ def by_stamp(msgs, field):
     out = {}
     for m in msgs:
         key = (m.header.stamp.sec, m.header.stamp.nanosec)
-        vals = repr(tuple(getattr(m, field)))
+        v = getattr(m, field)
+        vals = repr(tuple(v)) if hasattr(v, '__len__') else repr(v)
         assert out.setdefault(key, vals) == vals, key
     return sorted(out.items())
 
@@ -287,3 +288,136 @@ def test_vcu_marks_a_silent_motor_failed_after_the_set_number_of_steps(ctx):
         assert node.diag.counts['motor rl failed'] == 1
     finally:
         node.destroy_node()
+
+
+# ------------------------------------------------------------------------------ plant and accountant
+def status(k, brake=-2.0, avail=(1.0, 1.0, 1.0, 1.0), beta=0.4):
+    from ev_msgs_py import contract as C
+    f = dict(step_s=0.1, speed_reference_mps=5.0, speed_mps=5.0, tracking_error_mps=0.0, wheel_torque_nm=40.0,
+             motor_demand_nm=40.0, friction_brake_nm=brake, unmet_nm=0.0, beta=beta, integrator_nm=0.0,
+             feedforward_nm=40.0, loop_index=0.0, **{f'{w}_available': a for w, a in zip(('fl', 'fr', 'rl', 'rr'), avail)})
+    return js(k * DT_NS, C.VCU_FIELDS, position=[f[n] for n in C.VCU_FIELDS])
+
+
+def motor_joint(k, w, t):
+    return js(k * DT_NS, [f'{w}_wheel_joint'], position=[0.0], velocity=[20.0], effort=[t])
+
+
+def motor_state(k, w, t):
+    from ev_msgs_py import contract as C
+    vals = dict.fromkeys(C.MOTOR_FIELDS, 0.0)
+    vals.update(torque_command_nm=t, torque_nm=t, speed_radps=20.0 + 0.01 * k, torque_limit_nm=80.0, pmsm_copper_w=0.1 * t * t,
+                pmsm_iron_w=50.0, pmsm_friction_w=4.0, inverter_conduction_w=1.0, inverter_dead_time_w=2.0,
+                inverter_switching_w=20.0, available=1.0)
+    vals['output_w'] = t * vals['speed_radps']
+    vals['dc_power_w'] = vals['output_w'] + 0.1 * t * t + 77.0
+    return js(k * DT_NS, C.MOTOR_FIELDS, position=[vals[n] for n in C.MOTOR_FIELDS])
+
+
+@st.composite
+def garbage_for_plant(draw, k):
+    from ev_msgs_py import contract as C
+    w = draw(st.sampled_from(['fl', 'fr', 'rl', 'rr']))
+    kind = draw(st.sampled_from(['mj_nan', 'mj_name', 'mj_len', 'ms_nan', 'ms_labels', 'st_nan', 'st_len',
+                                 'ref_dt', 'ref_future', 'st_past']))
+    if kind == 'mj_nan':
+        return f'motors/{w}/joint_state', motor_joint(k, w, draw(bad_value))
+    if kind == 'mj_name':
+        return f'motors/{w}/joint_state', js(k * DT_NS, ['x_wheel_joint'], [0.0], [0.0], [1.0])
+    if kind == 'mj_len':
+        return f'motors/{w}/joint_state', js(k * DT_NS, [f'{w}_wheel_joint'], [0.0], [0.0], [1.0, 2.0])
+    if kind == 'ms_nan':
+        m = motor_state(k, w, 5.0)
+        m.position[draw(st.integers(0, len(C.MOTOR_FIELDS) - 1))] = draw(bad_value)
+        return f'motors/{w}/state', m
+    if kind == 'ms_labels':
+        m = motor_state(k, w, 5.0)
+        m.name[draw(st.integers(0, len(C.MOTOR_FIELDS) - 1))] = 'bogus_w'
+        return f'motors/{w}/state', m
+    if kind == 'st_nan':
+        m = status(k)
+        m.position[draw(st.sampled_from([0, 6] + list(range(11, 16))))] = draw(bad_value)
+        return 'status', m
+    if kind == 'st_len':
+        return 'status', js(k * DT_NS, C.VCU_FIELDS[:5], position=[1.0] * 5)
+    if kind == 'ref_dt':
+        m = reference(k)
+        m.position[2] = draw(st.sampled_from([0.0, -1.0, math.nan]))
+        return 'reference', m
+    if kind == 'ref_future':
+        return 'reference', reference(k + draw(st.integers(1005, 10**5)))
+    return 'status', status(k - draw(st.integers(2, 30)), brake=-99.0)
+
+
+def plant_run(ctx, name, steps, garbage=None):
+    from ev_motor_sim.vehicle_sim_node import VehicleSimNode
+    node, subs, recs = make(ctx, VehicleSimNode, name)
+    try:
+        subs['reference'](reference(0, v=5.0))
+        for k in range(steps):
+            for topic, msg in (garbage or {}).get(k, []):
+                subs[topic](msg)
+            if k:
+                subs['reference'](reference(k, v=5.0))
+            subs['status'](status(k))
+            for i, w in enumerate(('fl', 'fr', 'rl', 'rr')):
+                subs[f'motors/{w}/joint_state'](motor_joint(k, w, 10.0 + i))
+            for i, w in enumerate(('fl', 'fr', 'rl', 'rr')):
+                subs[f'motors/{w}/state'](motor_state(k, w, 10.0 + i))
+        return (by_stamp(recs['pub_joints'].msgs, 'velocity'), by_stamp(recs['pub_battery'].msgs, 'voltage'),
+                dict(node.diag.counts))
+    finally:
+        node.destroy_node()
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                  HealthCheck.too_slow])
+@given(data=st.data())
+def test_plant_ignores_any_garbage_and_integrates_the_valid_steps_unchanged(ctx, data):
+    steps = 5
+    if 'plant' not in _clean:
+        _clean['plant'] = plant_run(ctx, 'plant_clean', steps)
+    garbage = {k: data.draw(st.lists(garbage_for_plant(k), max_size=3), label=f'garbage at step {k}')
+               for k in range(2, steps)}
+    joints, battery, counts = plant_run(ctx, f'plant_g{next(_names)}', steps, garbage)
+    assert joints == _clean['plant'][0] and battery == _clean['plant'][1]
+    assert len(battery) == steps
+    assert sum(v for k, v in counts.items() if k.startswith('rejected')) == in_window(garbage), counts
+
+
+def accountant_run(ctx, name, steps, garbage=None):
+    from ev_motor_sim.loss_accountant_node import LossAccountantNode
+    node, subs, recs = make(ctx, LossAccountantNode, name)
+    try:
+        for k in range(steps):
+            for topic, msg in (garbage or {}).get(k, []):
+                subs[topic](msg)
+            subs['status'](status(k, beta=math.nan if k == 1 else 0.4))     # NaN beta is legal
+            for i, w in enumerate(('fl', 'fr', 'rl', 'rr')):
+                subs[f'motors/{w}/state'](motor_state(k, w, 10.0 + i))
+        return repr(node.core.energy_j), node.core.steps, dict(node.diag.counts)
+    finally:
+        node.destroy_node()
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                  HealthCheck.too_slow])
+@given(data=st.data())
+def test_accountant_ignores_any_garbage_and_counts_the_valid_steps_unchanged(ctx, data):
+    steps = 5
+    if 'acc' not in _clean:
+        _clean['acc'] = accountant_run(ctx, 'acc_clean', steps)
+    garbage = {k: data.draw(st.lists(garbage_for_plant(k).filter(lambda g: g[0] != 'reference'
+                                                                  and 'joint_state' not in g[0]), max_size=3),
+                            label=f'garbage at step {k}')
+               for k in range(2, steps)}
+    energy, n, counts = accountant_run(ctx, f'acc_g{next(_names)}', steps, garbage)
+    assert (energy, n) == _clean['acc'][:2] and n == steps
+    assert sum(v for k, v in counts.items() if k.startswith('rejected')) == in_window(garbage), counts
+
+
+def in_window(garbage) -> int:
+    """Garbage a node must reject: all but well-formed messages for steps it already closed
+    (those are repeats of a re-sent step and are answered or ignored as such)."""
+    return sum(1 for k, g in garbage.items() for _, m in g
+               if m.header.stamp.sec * NS + m.header.stamp.nanosec >= k * DT_NS)
