@@ -31,6 +31,9 @@ class Recorder:
     def __init__(self):
         self.msgs = []
 
+    def get_subscription_count(self):
+        return 0
+
     def publish(self, msg):      # a copy: nodes refill their outgoing messages
         from rclpy.serialization import deserialize_message, serialize_message
         self.msgs.append(deserialize_message(serialize_message(msg), type(msg)))
@@ -421,3 +424,49 @@ def in_window(garbage) -> int:
     (those are repeats of a re-sent step and are answered or ignored as such)."""
     return sum(1 for k, g in garbage.items() for _, m in g
                if m.header.stamp.sec * NS + m.header.stamp.nanosec >= k * DT_NS)
+
+
+@st.composite
+def garbage_for_player(draw, k):
+    """joint_states the player must not take as the end of step k (it is waiting for t_k+1)."""
+    from ev_msgs_py import contract as C
+    kind = draw(st.sampled_from(['nan', 'names', 'len', 'off_grid', 'ahead']))
+    if kind == 'nan':
+        m = wheels(k + 1)
+        m.velocity[draw(st.integers(0, 3))] = draw(bad_value)
+        return m
+    if kind == 'names':
+        return js((k + 1) * DT_NS, ('a', 'b', 'c', 'd'), velocity=[1.0] * 4)
+    if kind == 'len':
+        return js((k + 1) * DT_NS, C.WHEEL_JOINTS[:2], velocity=[1.0] * 2)
+    if kind == 'off_grid':
+        return js((k + 1) * DT_NS + draw(st.integers(1, DT_NS - 1)), C.WHEEL_JOINTS, velocity=[1.0] * 4)
+    return wheels(k + 1 + draw(st.integers(1, 10**4)))
+
+
+def player_run(ctx, name, steps, garbage=None):
+    from ev_cycle_player.cycle_player_node import CyclePlayer
+    node, subs, recs = make(ctx, CyclePlayer, name, start_timeout_s=0.0, max_steps=steps)
+    try:
+        node.check_ready()                         # start now (no executor here)
+        for k in range(steps):
+            for msg in (garbage or {}).get(k, []):
+                subs['joint_states'](msg)
+            subs['joint_states'](wheels(k + 1))
+        return (by_stamp(recs['pub_ref'].msgs, 'position'), node.done_future.done(), dict(node.diag.counts))
+    finally:
+        node.destroy_node()
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                  HealthCheck.too_slow])
+@given(data=st.data())
+def test_player_steps_only_on_the_valid_end_of_each_step(ctx, data):
+    steps = 6
+    if 'player' not in _clean:
+        _clean['player'] = player_run(ctx, 'player_clean', steps)
+    garbage = {k: data.draw(st.lists(garbage_for_player(k), max_size=3), label=f'garbage at step {k}')
+               for k in range(steps)}
+    refs, done, counts = player_run(ctx, f'player_g{next(_names)}', steps, garbage)
+    assert refs == _clean['player'][0] and len(refs) == steps and done is True
+    assert sum(v for k, v in counts.items() if k.startswith('rejected')) == sum(len(g) for g in garbage.values())

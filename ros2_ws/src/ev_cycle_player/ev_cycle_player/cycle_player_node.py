@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import time
+from array import array
 
 import numpy as np
 import rclpy
@@ -76,7 +77,7 @@ class CyclePlayer(Node):
         self.k = 0
         self.started = False
         self.wall_sent = 0.0
-        self.periods: list[float] = []
+        self.periods = array('d')       # step periods (wall s): 8 bytes a step, not a float object
         self.overruns = 0
         self.completed = -1
         self.pub_clock = self.create_publisher(Clock, C.CLOCK, C.CLOCK_QOS)

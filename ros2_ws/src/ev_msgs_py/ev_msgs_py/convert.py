@@ -64,12 +64,17 @@ def read_labelled(msg: JointState, labels: Sequence[str], allow_nan: Sequence[st
     if msg.name != list(labels):
         bad = next(i for i, (a, b) in enumerate(zip(msg.name, labels)) if a != b)
         raise ContractError(f'label {bad} is {msg.name[bad]!r}, expected {labels[bad]!r}')
-    vals = msg.position.tolist()
-    if not math.isfinite(sum(vals)):            # one pass in C; the rare bad case looks closer
-        for i, v in enumerate(vals):
-            if not math.isfinite(v) and not (math.isnan(v) and labels[i] in allow_nan):
-                raise ContractError(f'{labels[i]} = {v} is not finite')
-    return vals
+    return _finite(msg.position.tolist(), labels, '{} = {} is not finite', allow_nan)
+
+
+def _finite(values: list[float], names: Sequence[str], text: str, allow_nan: Sequence[str] = ()) -> list[float]:
+    """``values`` if all are finite (NaN allowed for ``allow_nan``), else ContractError naming
+    the first bad one with ``text.format(name, value)``. One C pass (sum) for the common case."""
+    if not math.isfinite(sum(values)):
+        for n, v in zip(names, values):
+            if not math.isfinite(v) and not (math.isnan(v) and n in allow_nan):
+                raise ContractError(text.format(n, v))
+    return values
 
 
 def as_dict(msg: JointState) -> dict[str, float]:
@@ -91,11 +96,7 @@ def read_command(m: JointState) -> tuple[int, list[float], list[float]]:
     if m.name != list(COMMAND_NAMES) or len(m.effort) != len(COMMAND_NAMES):
         raise ContractError(f'command must name {list(COMMAND_NAMES)} with one effort each, got '
                             f'{len(m.name)} names and {len(m.effort)} efforts')
-    e = m.effort.tolist()
-    if not math.isfinite(sum(e)):
-        for n, v in zip(COMMAND_NAMES, e):
-            if not math.isfinite(v):
-                raise ContractError(f'torque command {n} = {v} is not finite')
+    e = _finite(m.effort.tolist(), COMMAND_NAMES, 'torque command {} = {} is not finite')
     return stamp_ns(m.header.stamp), e[:4], e[4:]
 
 
@@ -104,10 +105,7 @@ def read_motor_joint(m: JointState, joint: str) -> float:
     if m.name != [joint] or len(m.effort) != 1:
         raise ContractError(f'expected joint {joint!r} with one effort, got {list(m.name)[:3]} and '
                             f'{len(m.effort)} efforts')
-    t = m.effort[0]
-    if not math.isfinite(t):
-        raise ContractError(f'{joint} effort = {t} is not finite')
-    return t
+    return _finite([m.effort[0]], (joint,), '{} effort = {} is not finite')[0]
 
 
 def joint_states(ns: int, angle_rad, speed_radps, torque_nm, msg: JointState | None = None) -> JointState:
@@ -131,12 +129,7 @@ def read_wheel_velocities(m: JointState) -> list[float]:
     if len(m.velocity) != len(WHEEL_JOINTS) or m.name != list(WHEEL_JOINTS):
         raise ContractError(f'joint_states must name {list(WHEEL_JOINTS)} with one velocity each, got '
                             f'{len(m.name)} names and {len(m.velocity)} velocities')
-    v = m.velocity.tolist()
-    if not math.isfinite(sum(v)):
-        for n, x in zip(WHEEL_JOINTS, v):
-            if not math.isfinite(x):
-                raise ContractError(f'{n} velocity = {x} is not finite')
-    return v
+    return _finite(m.velocity.tolist(), WHEEL_JOINTS, '{} velocity = {} is not finite')
 
 
 def odometry(ns: int, distance_m: float, speed_mps: float, accel_mps2: float, grade: float,

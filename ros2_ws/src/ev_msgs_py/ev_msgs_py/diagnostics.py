@@ -15,7 +15,6 @@ Any other exception is reported the same way with its type, never silently.
 """
 from __future__ import annotations
 
-import math
 import time
 from typing import Callable, Mapping
 
@@ -24,7 +23,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from . import contract as C
-from .convert import NS, ContractError, set_stamp, stamp_ns
+from .convert import NS, ContractError, set_stamp
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 LEVEL_NAMES = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', DiagnosticStatus.STALE: 'STALE'}
@@ -156,14 +155,3 @@ class StepWindow:
         self.current_ns = ns
         if dt_ns:
             self.dt_ns = dt_ns
-
-
-def finite(values, names, what: str, allow_nan=()) -> None:
-    """Raise ContractError naming the first non-finite value."""
-    for n, v in zip(names, values):
-        if not math.isfinite(v) and not (n in allow_nan and math.isnan(v)):
-            raise ContractError(f'{what}: {n} = {v} is not finite')
-
-
-def stamp_of(msg) -> int:
-    return stamp_ns(msg.header.stamp)
