@@ -90,7 +90,7 @@ def live(domains):
 # ---------------------------------------------------------------------------------- ev topics
 def test_topics_lists_every_contract_topic_with_its_type(live):
     from ev_msgs_py.contract import TOPIC_TYPES
-    r = ev(live, 'topics', '-t', '--namespace', NS, '--wait', '30')
+    r = ev(live, 'topics', '-t', '--namespace', NS, '--wait', '30', '--settle', '2')
     assert r.returncode == 0, r.stderr
     listed = {}
     for line in r.stdout.splitlines():
@@ -102,7 +102,7 @@ def test_topics_lists_every_contract_topic_with_its_type(live):
         assert listed.get(f'{NS}/{t}') == ty, (t, listed.get(f'{NS}/{t}'))
     assert all(t.startswith(NS + '/') for t in listed), listed      # only the graph in that namespace
     # without -t: names only, sorted; -a adds the ROS infrastructure topics
-    r2 = ev(live, 'topics', '--namespace', NS, '-a', '--wait', '30')
+    r2 = ev(live, 'topics', '--namespace', NS, '-a', '--wait', '30', '--settle', '2')
     names = r2.stdout.split()
     assert r2.returncode == 0 and names == sorted(names)
     assert set(listed) < set(names) and '/rosout' in names
@@ -137,8 +137,10 @@ def test_echo_once_prints_a_labelled_vector_as_yaml(live):
                               'inverter_dead_time_w', 'inverter_switching_w'))
     assert v['dc_power_w'] == pytest.approx(v['output_w'] + loss, rel=1e-6, abs=1e-6)   # power balance
     # a label as --field
-    r = ev(live, 'echo', 'motors/rl/state', '--once', '--field', 'torque_limit_nm', '--namespace', NS)
-    assert float(docs(r.stdout)[0]) == v['torque_limit_nm']
+    r = ev(live, 'echo', 'motors/rl/state', '--once', '--field', 'available', '--namespace', NS)
+    assert docs(r.stdout) == [1.0]
+    r = ev(live, 'echo', 'motors/rl/state', '--once', '--field', 'name[2]', '--namespace', NS)
+    assert docs(r.stdout) == ['speed_radps']
 
 
 def test_echo_field_selects_a_sub_field_of_odom(live):
