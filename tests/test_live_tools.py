@@ -56,7 +56,8 @@ def docs(text: str) -> list:
 @pytest.fixture(scope='module')
 def live(domains):
     """A realtime graph (5x) in namespace /live of its own domain; the env to reach it. Ready once an
-    in-process probe has discovered every contract topic and received a battery message."""
+    in-process probe has discovered every contract topic and received a battery message from after
+    the cycle's initial idle."""
     from ev_msgs_py.contract import TOPIC_TYPES
     d = domains.next_id()
     env = dict(domains.set(d), TERM='xterm')
@@ -78,10 +79,10 @@ def live(domains):
             probe.subscribe(f'{NS}/battery', BatteryState, matching_qos(probe.publisher_qos(f'{NS}/battery')),
                             got.append)
 
-            def stepping():
+            def moving():     # past the 20 s idle at the start of the UDDS: losses and energy are > 0
                 probe.spin_once(0.1)
-                return got
-            wait_for(stepping, 60, 'a battery message', poll_s=0)
+                return got and got[-1].header.stamp.sec >= 25
+            wait_for(moving, 90, 'a battery message stamped after 25 s of sim time', poll_s=0)
         yield env
     finally:
         stop(p)
