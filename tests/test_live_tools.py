@@ -450,3 +450,20 @@ def test_dashboard_renders_known_messages_offline():
     i = text.index('diagnostics')
     assert [ln.split() for ln in text[i + 1:]] == [['ERROR', '/car/motor_fl', 'stale'],
                                                    ['WARN', '/car/vcu', 'torque', 'limit', 'binding']]
+
+
+def test_monitor_quits_on_q(live):
+    """q quits like Ctrl-C: exit code 0, cursor shown, main screen back."""
+    import pexpect
+    child = pexpect.spawn(EV, ['monitor', '--namespace', NS, '--rate', '10'], env=live, dimensions=(40, 120))
+    try:
+        child.expect(re.compile(rb'\nrr +-?\d+\.\d+ +\d+\.\d+ \|'), timeout=60)
+        child.send('q')
+        child.expect(pexpect.EOF, timeout=10)
+        out = child.before
+        child.close()
+        assert child.exitstatus == 0
+        assert out.endswith(b'\x1b[?25h\x1b[?1049l')
+    finally:
+        if child.isalive():
+            child.terminate(force=True)
