@@ -120,7 +120,9 @@ def test_metadata_has_types_type_hashes_and_offered_qos(full):
         q = tm['offered_qos_profiles']
         assert len(q) == (8 if name == 'diagnostics' else 1), name   # one publisher per topic; diagnostics: every node
         assert q[0]['reliability'] == 'reliable', name
-        want = 'transient_local' if name in ('loss/summary', 'cycle/event') else 'volatile'
+        # step topics keep a history for late-matched readers (contract.STEP_QOS); clock and
+        # diagnostics are volatile as ROS publishes them
+        want = 'volatile' if name in ('clock', 'diagnostics') else 'transient_local'
         assert q[0]['durability'] == want, name
 
 

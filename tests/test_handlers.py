@@ -47,8 +47,10 @@ def make(ctx, cls, name, **params):
         if attr.startswith('pub_'):
             recs[attr] = Recorder()
             setattr(node, attr, recs[attr])
-    subs = {s.topic_name.rsplit('/', 1)[-1] if 'motors/' not in s.topic_name else '/'.join(s.topic_name.split('/')[-3:]): s.callback
-            for s in node.subscriptions}
+    def key(topic):
+        t = topic.lstrip('/')
+        return t if t.startswith('motors/') else t.rsplit('/', 1)[-1]
+    subs = {key(s.topic_name): s.callback for s in node.subscriptions}
     return node, subs, recs
 
 
@@ -198,6 +200,13 @@ def test_motor_sim_clamps_a_huge_torque_command_and_says_so(ctx):
         node.destroy_node()
 
 
+def timeout_event(k, wheel):
+    from std_msgs.msg import Header
+    h = Header(frame_id=wheel)
+    h.stamp.sec, h.stamp.nanosec = (k * DT_NS) // NS, (k * DT_NS) % NS
+    return h
+
+
 def vcu_status_fields(msg):
     from ev_msgs_py import contract as C
     return dict(zip(C.VCU_FIELDS, msg.position))
@@ -207,7 +216,7 @@ def vcu_status_fields(msg):
 def garbage_for_vcu(draw, k):
     from ev_msgs_py import contract as C
     kind = draw(st.sampled_from(['ref_nan', 'ref_len', 'ref_past', 'ref_future', 'ref_names',
-                                 'js_nan', 'js_len', 'js_future', 'mj_nan', 'mj_name']))
+                                 'js_nan', 'js_len', 'js_future', 'timeout_bad']))
     if kind == 'ref_nan':
         m = reference(k)
         m.position[draw(st.sampled_from([0, 1, 3, 4]))] = draw(bad_value)
@@ -228,10 +237,7 @@ def garbage_for_vcu(draw, k):
         return 'joint_states', js(k * DT_NS, C.WHEEL_JOINTS, velocity=[1.0] * draw(st.integers(0, 3)))
     if kind == 'js_future':
         return 'joint_states', wheels(k + draw(st.integers(1005, 10**5)))
-    if kind == 'mj_nan':
-        return 'motors/fl/joint_state', js(k * DT_NS, ['fl_wheel_joint'], position=[0.0], velocity=[0.0],
-                                           effort=[draw(bad_value)])
-    return 'motors/rr/joint_state', js(k * DT_NS, ['fl_wheel_joint'], position=[0.0], velocity=[0.0], effort=[1.0])
+    return 'motors/timeouts', timeout_event(k, draw(st.text(max_size=4).filter(lambda t: t not in ('fl', 'fr', 'rl', 'rr'))))
 
 
 def vcu_run(ctx, name, steps, garbage=None):
@@ -243,8 +249,6 @@ def vcu_run(ctx, name, steps, garbage=None):
                 subs[topic](msg)
             subs['reference'](reference(k))
             subs['joint_states'](wheels(k))
-            for w in ('fl', 'fr', 'rl', 'rr'):       # every motor answers
-                subs[f'motors/{w}/joint_state'](js(k * DT_NS, [f'{w}_wheel_joint'], [0.0], [0.0], [5.0]))
         return ([tuple(m.effort) for m in recs['pub_cmd'].msgs], [tuple(m.position) for m in recs['pub_status'].msgs],
                 dict(node.diag.counts))
     finally:
@@ -272,15 +276,16 @@ def test_vcu_marks_a_silent_motor_failed_after_the_set_number_of_steps(ctx):
     from ev_vcu.vcu_node import VcuNode
     node, subs, recs = make(ctx, VcuNode, 'vcu_fail', motor_stale_steps=3)
     try:
+        subs['motors/timeouts'](timeout_event(1, 'rl'))        # one silent step: not yet failed
         for k in range(12):
             subs['reference'](reference(k, v=8.0))
             subs['joint_states'](wheels(k, w=32.0))
-            for w in ('fl', 'fr', 'rl', 'rr'):
-                if w != 'rl' or k < 4:           # rl answers steps 0..3, then nothing
-                    subs[f'motors/{w}/joint_state'](js(k * DT_NS, [f'{w}_wheel_joint'], [0.0], [0.0], [5.0]))
+            if k >= 4:                           # the plant went on without rl for steps 4, 5, 6, ...
+                subs['motors/timeouts'](timeout_event(k, 'rl'))
+                subs['motors/timeouts'](timeout_event(k, 'rl'))     # a repeat changes nothing
         avail = [vcu_status_fields(m)['rl_available'] for m in recs['pub_status'].msgs]
-        # when step k is commanded the answers up to k-1 are in; rl's last was step 3, so steps
-        # 4, 5, 6 are missed when step 7 is commanded: failed from step 7 on
+        # the plant reports step k's timeout before it publishes the state that starts step k+1:
+        # three silent steps in a row (4, 5, 6) are known when step 7 is commanded
         assert avail[:7] == [1.0] * 7 and avail[7:] == [0.0] * 5, avail
         rl = [m.effort[2] for m in recs['pub_cmd'].msgs]
         assert all(t == 0.0 for t in rl[7:]) and rl[6] != 0.0

@@ -157,7 +157,10 @@ class BagRecorder(Node):
     def subscribe(self, t: str):
         """Step topics: reliable keep-all (contract.STEP_QOS). Others: keep-all, reliable and
         transient-local only if every publisher offers it (rosbag2's adaptive QoS)."""
-        if t in STEP_TOPICS:
+        if t == C.CLOCK:        # volatile like every /clock; reliable keep-all so no step is missed
+            qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+        elif t in STEP_TOPICS:
             qos = C.STEP_QOS
         elif t in LATCHED:
             qos = LATCHED_SUB_QOS

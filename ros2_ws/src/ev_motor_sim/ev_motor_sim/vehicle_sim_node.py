@@ -9,6 +9,7 @@ import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import BatteryState, JointState
+from std_msgs.msg import Header
 from nav_msgs.msg import Odometry
 
 from ev_core import closed_loop as CL
@@ -50,6 +51,7 @@ class VehicleSimNode(Node):
         self.pub_odom = self.create_publisher(Odometry, C.ODOM, C.STEP_QOS)
         self.pub_joints = self.create_publisher(JointState, C.JOINT_STATES, C.STEP_QOS)
         self.pub_battery = self.create_publisher(BatteryState, C.BATTERY, C.STEP_QOS)
+        self.pub_timeouts = self.create_publisher(Header, C.MOTOR_TIMEOUTS, C.STEP_QOS)
         g = self.diag.guard
         self.create_subscription(JointState, C.REFERENCE, g(self.on_reference, C.REFERENCE), C.STEP_QOS)
         self.create_subscription(JointState, C.VCU_STATUS, g(self.on_status, C.VCU_STATUS), C.STEP_QOS)
@@ -128,6 +130,7 @@ class VehicleSimNode(Node):
             self.diag.error(f'motor {C.WHEELS[i]} silent',
                             f'motor {C.WHEELS[i]} did not answer step {ns / X.NS:.2f} s within '
                             f'{self.motor_timeout_s:g} s: no torque (open-circuit drag)')
+            self.pub_timeouts.publish(X.event(ns, C.WHEELS[i]))
         ref = self.refs[ns]
         dt = ref[2]
         self.grade = ref[3]

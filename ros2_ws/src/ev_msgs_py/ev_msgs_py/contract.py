@@ -39,6 +39,7 @@ BATTERY = 'battery'                     # sensor_msgs/BatteryState
 SUMMARY = 'loss/summary'                # diagnostic_msgs/DiagnosticArray, 1 Hz sim time + final
 CYCLE_EVENT = 'cycle/event'             # std_msgs/Header: frame_id 'cycle_end' with the end stamp
 DIAGNOSTICS = 'diagnostics'             # diagnostic_msgs/DiagnosticArray, each node at 1 Hz sim time
+MOTOR_TIMEOUTS = 'motors/timeouts'      # std_msgs/Header: frame_id wheel, stamp the step the plant went on without it
 
 
 def motor_state_topic(wheel: str) -> str:
@@ -65,7 +66,8 @@ MIN_SUBSCRIBERS = {
     JOINT_STATES: 6,         # four motor sims, vcu (wheel speeds), cycle_player (releases the next step)
     VCU_STATUS: 2,           # vehicle_sim (brake, drive availability), loss_accountant
     **{f'motors/{w}/state': 2 for w in WHEELS},        # vehicle_sim, loss_accountant
-    **{f'motors/{w}/joint_state': 2 for w in WHEELS},  # vehicle_sim, vcu (drive failure detection)
+    **{f'motors/{w}/joint_state': 1 for w in WHEELS},  # vehicle_sim
+    MOTOR_TIMEOUTS: 1,       # vcu (drive failure detection)
 }
 
 COMMAND_NAMES = tuple(f'{w}_motor' for w in WHEELS) + tuple(f'{w}_brake' for w in WHEELS)
@@ -81,6 +83,7 @@ TOPIC_TYPES = {
     SUMMARY: 'diagnostic_msgs/msg/DiagnosticArray',
     CYCLE_EVENT: 'std_msgs/msg/Header',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+    MOTOR_TIMEOUTS: 'std_msgs/msg/Header',
     **{motor_state_topic(w): 'sensor_msgs/msg/JointState' for w in WHEELS},
     **{motor_joint_topic(w): 'sensor_msgs/msg/JointState' for w in WHEELS},
 }

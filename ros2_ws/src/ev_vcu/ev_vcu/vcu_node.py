@@ -7,6 +7,7 @@ import dataclasses
 from rclpy.node import Node
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 
 from ev_core import closed_loop as CL
 from ev_core.split import parse_strategy
@@ -16,9 +17,6 @@ from ev_msgs_py.convert import ContractError
 from ev_msgs_py.diagnostics import OK, Diagnostics, StepWindow
 from ev_msgs_py.node_main import run_node
 from ev_msgs_py.params_ros import declare_section, float_param, tunable
-
-
-START_GRACE_STEPS = 50       # a motor never heard of is failed only after this many steps + motor_stale_steps
 
 
 class VcuNode(Node):
@@ -53,8 +51,8 @@ class VcuNode(Node):
         self.odom: dict[int, float] = {}
         self.last: tuple[int, JointState, JointState] | None = None
         self._cmd = self._status = None          # the outgoing messages, refilled each step
-        self.answered: list[int | None] = [None] * 4   # last step stamp each motor answered
-        self.first_ns: int | None = None
+        self.silent_last: list[int | None] = [None] * 4   # last step the plant went on without the motor
+        self.silent_run = [0] * 4                           # ... and how many steps in a row
         self.window = StepWindow()
         self.diag = Diagnostics(self)
         self.pub_cmd = self.create_publisher(JointState, C.COMMAND, C.STEP_QOS)
@@ -62,9 +60,7 @@ class VcuNode(Node):
         g = self.diag.guard
         self.create_subscription(JointState, C.REFERENCE, g(self.on_reference, C.REFERENCE), C.STEP_QOS)
         self.create_subscription(JointState, C.JOINT_STATES, g(self.on_wheels, C.JOINT_STATES), C.STEP_QOS)
-        for i, w in enumerate(C.WHEELS):
-            self.create_subscription(JointState, C.motor_joint_topic(w),
-                                     g(lambda m, i=i: self.on_motor_joint(i, m), C.motor_joint_topic(w)), C.STEP_QOS)
+        self.create_subscription(Header, C.MOTOR_TIMEOUTS, g(self.on_motor_timeout, C.MOTOR_TIMEOUTS), C.STEP_QOS)
 
     @staticmethod
     def check_gains(g) -> str | None:
@@ -105,27 +101,26 @@ class VcuNode(Node):
         self.odom.setdefault(ns, speed)
         self.try_step(ns)
 
-    def on_motor_joint(self, i: int, msg: JointState):
-        ns = X.stamp_ns(msg.header.stamp)
-        X.read_motor_joint(msg, C.WHEEL_JOINTS[i])
-        if self.answered[i] is None or ns > self.answered[i]:
-            self.answered[i] = ns
+    def on_motor_timeout(self, msg: Header):
+        """The plant went on without a motor for a step: count consecutive silent steps."""
+        if msg.frame_id not in C.WHEELS:
+            raise ContractError(f'frame_id {msg.frame_id!r} is not a wheel ({", ".join(C.WHEELS)})')
+        i = C.WHEELS.index(msg.frame_id)
+        ns = X.stamp_ns(msg.stamp)
+        last = self.silent_last[i]
+        if last is not None and ns <= last:
+            return                                          # a repeat
+        dt_ns = self.window.dt_ns
+        self.silent_run[i] = self.silent_run[i] + 1 if last is not None and dt_ns and ns - last == dt_ns else 1
+        self.silent_last[i] = ns
 
-    def check_motors(self, ns: int, dt_ns: int):
-        """Mark a motor failed when it has not answered for ``motor_stale_steps`` steps."""
+    def check_motors(self):
+        """Mark a motor failed after ``motor_stale_steps`` consecutive steps without an answer."""
         for i, w in enumerate(C.WHEELS):
-            if not self.core.available[i]:
-                continue
-            last = self.answered[i]
-            if last is None:                # never heard of: counts from the first step, with a
-                if self.first_ns is None:   # grace for start-up discovery
-                    self.first_ns = ns
-                last = self.first_ns + (START_GRACE_STEPS - 1) * dt_ns
-            missed = (ns - last) // dt_ns - 1
-            if missed >= self.stale_steps:
+            if self.core.available[i] and self.silent_run[i] >= self.stale_steps:
                 self.core.mark_failed(i)
-                text = (f'motor {w} failed: no answer for {missed} steps (last at {last / X.NS:.2f} s); '
-                        f'split over {sum(self.core.available)} motors')
+                text = (f'motor {w} failed: no answer for {self.silent_run[i]} steps (last asked at '
+                        f'{self.silent_last[i] / X.NS:.2f} s); split over {sum(self.core.available)} motors')
                 self.get_logger().error(text)
                 self.diag.error(f'motor {w} failed', text)
 
@@ -139,7 +134,7 @@ class VcuNode(Node):
                 del d[k]
         v_now, v_next, dt, grade = ref[0], ref[1], ref[2], ref[3]
         dt_ns = int(round(dt * X.NS))
-        self.check_motors(ns, dt_ns)
+        self.check_motors()
         out = self.core.step(v_next, v_now, speed, grade, dt)
         cmd = self._cmd = X.command(ns, out.motor_nm, out.brake_nm, msg=self._cmd)
         f = CL.vcu_fields(out, speed, v_now, dt, ref[6])
