@@ -282,6 +282,16 @@ def child_env(network: bool, extra: dict | None = None) -> dict:
     return env
 
 
+def _die_with_parent():
+    """In the child before exec (Linux): SIGTERM when the supervising process dies, even by
+    SIGKILL, so no node outlives an `ev run` that was killed."""
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)     # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 class Supervisor:
     """Children in their own process groups; if one ends unexpectedly the rest are stopped."""
 
@@ -293,7 +303,7 @@ class Supervisor:
         f = open(log, 'w')
         cmd = node_command(spec.package, spec.executable) + ros_args(spec, namespace)
         p = subprocess.Popen(cmd, env=env, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                             start_new_session=True)
+                             start_new_session=True, preexec_fn=_die_with_parent)
         f.close()
         self.children.append((spec, p, log))
         return p
