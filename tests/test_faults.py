@@ -116,12 +116,19 @@ def test_a_killed_motor_is_survived_and_recorded(motor_killed):
     failed = [f for f in s['faults'] if f['component'] == 'rl' and f['fault'] == 'failed']
     assert len(failed) == 1, s['faults']
     t_fail = failed[0]['time_s']
-    # detected within motor_stale_steps (3) steps of the last answer, which came after t_kill - 1 s
-    assert motor_killed['t_kill'] - 1.0 <= t_fail <= motor_killed['t_kill'] + 2.0, (t_fail, motor_killed['t_kill'])
+    # the last step rl answered (its DC power; a silent or failed drive has none) came after the
+    # kill was sent (t_kill: the flushed CSV's end then); failed motor_stale_steps (3) steps later
+    answered = ts['time_s'][ts['rl_dc_power_w'] != 0.0]
+    t_last = answered[-1]
+    assert t_last >= motor_killed['t_kill'] - 1e-9
+    # (+1 step if its state of the last step was lost with it, +1 if the plant's timeout report
+    # of the third silent step reaches the VCU after the state that starts the next step)
+    assert t_last + 0.4 - 1e-6 <= t_fail <= t_last + 0.6 + 1e-6, (t_fail, t_last)
     after = ts['time_s'] >= t_fail
     assert np.all(ts['rl_available'][after] == 0.0) and np.all(ts['rl_available'][~after] == 1.0)
     assert np.all(ts['rl_torque_nm'][after] <= 0.0)            # no drive, only open-circuit drag
-    print(f"\nmotor rl killed at sim {motor_killed['t_kill']:.1f} s, marked failed at {t_fail:.1f} s")
+    print(f"\nmotor rl killed (CSV at {motor_killed['t_kill']:.1f} s), last answer for step {t_last:.1f} s, "
+          f"marked failed from step {t_fail:.1f} s")
 
 
 def test_after_a_motor_failure_tracking_stays_in_tolerance_where_the_others_can(motor_killed):
