@@ -166,17 +166,29 @@ _clean = {}
 _names = iter(range(10**6))
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                  HealthCheck.too_slow])
-@given(data=st.data())
+def garbage_examples(n):
+    """A hypothesis test over ``n`` random garbage sequences (the node fixture is reused)."""
+    def wrap(f):
+        return settings(max_examples=n, deadline=None, suppress_health_check=[
+            HealthCheck.function_scoped_fixture, HealthCheck.too_slow])(given(data=st.data())(f))
+    return wrap
+
+
+def clean_and_garbage_runs(ctx, data, key, run, garbage_at, steps, first):
+    """(clean run, run with garbage, the garbage): ``garbage_at(k)`` draws up to three bad
+    messages injected during step k, for steps ``first``..``steps``-1. The clean run is made once."""
+    if key not in _clean:
+        _clean[key] = run(ctx, f'{key}_clean', steps)
+    garbage = {k: data.draw(st.lists(garbage_at(k), max_size=3), label=f'garbage at step {k}')
+               for k in range(first, steps)}
+    return _clean[key], run(ctx, f'{key}_g{next(_names)}', steps, garbage), garbage
+
+
+@garbage_examples(60)
 def test_motor_sim_ignores_any_garbage_and_answers_the_valid_steps_unchanged(ctx, data):
     steps = 6
-    if 'motor' not in _clean:
-        _clean['motor'] = motor_run(ctx, 'motor_clean', steps)
-    garbage = {k: data.draw(st.lists(garbage_for_motor(k), max_size=3), label=f'garbage at step {k}')
-               for k in range(1, steps)}
-    joints, states, counts = motor_run(ctx, f'motor_g{next(_names)}', steps, garbage)
-    clean_joints, clean_states, _ = _clean['motor']
+    (clean_joints, clean_states, _), (joints, states, counts), garbage = clean_and_garbage_runs(
+        ctx, data, 'motor', motor_run, garbage_for_motor, steps, 1)
     assert joints == clean_joints
     assert states == clean_states
     n_bad = sum(1 for g in garbage.values() for topic, _ in g if topic != 'command_late')
@@ -255,19 +267,12 @@ def vcu_run(ctx, name, steps, garbage=None):
         node.destroy_node()
 
 
-@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                  HealthCheck.too_slow])
-@given(data=st.data())
+@garbage_examples(50)
 def test_vcu_ignores_any_garbage_and_commands_the_valid_steps_unchanged(ctx, data):
     steps = 6
-    if 'vcu' not in _clean:
-        _clean['vcu'] = vcu_run(ctx, 'vcu_clean', steps)
-    garbage = {k: data.draw(st.lists(garbage_for_vcu(k), max_size=3), label=f'garbage at step {k}')
-               for k in range(2, steps)}
-    cmds, status, counts = vcu_run(ctx, f'vcu_g{next(_names)}', steps, garbage)
-    assert cmds == _clean['vcu'][0]
-    assert [s[:-5] for s in status] == [s[:-5] for s in _clean['vcu'][1]]    # (beta may be NaN: compare repr)
-    assert repr(status) == repr(_clean['vcu'][1])
+    clean, (cmds, status, counts), garbage = clean_and_garbage_runs(ctx, data, 'vcu', vcu_run, garbage_for_vcu, steps, 2)
+    assert cmds == clean[0]
+    assert repr(status) == repr(clean[1])          # repr: beta may be NaN
     n_bad = sum(len(g) for g in garbage.values())
     assert sum(v for k, v in counts.items() if k.startswith('rejected')) == n_bad, counts
 
@@ -378,17 +383,12 @@ def plant_run(ctx, name, steps, garbage=None):
         node.destroy_node()
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                  HealthCheck.too_slow])
-@given(data=st.data())
+@garbage_examples(40)
 def test_plant_ignores_any_garbage_and_integrates_the_valid_steps_unchanged(ctx, data):
     steps = 5
-    if 'plant' not in _clean:
-        _clean['plant'] = plant_run(ctx, 'plant_clean', steps)
-    garbage = {k: data.draw(st.lists(garbage_for_plant(k), max_size=3), label=f'garbage at step {k}')
-               for k in range(2, steps)}
-    joints, battery, counts = plant_run(ctx, f'plant_g{next(_names)}', steps, garbage)
-    assert joints == _clean['plant'][0] and battery == _clean['plant'][1]
+    clean, (joints, battery, counts), garbage = clean_and_garbage_runs(
+        ctx, data, 'plant', plant_run, garbage_for_plant, steps, 2)
+    assert joints == clean[0] and battery == clean[1]
     assert len(battery) == steps
     assert sum(v for k, v in counts.items() if k.startswith('rejected')) == in_window(garbage), counts
 
@@ -408,19 +408,14 @@ def accountant_run(ctx, name, steps, garbage=None):
         node.destroy_node()
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                  HealthCheck.too_slow])
-@given(data=st.data())
+@garbage_examples(40)
 def test_accountant_ignores_any_garbage_and_counts_the_valid_steps_unchanged(ctx, data):
     steps = 5
-    if 'acc' not in _clean:
-        _clean['acc'] = accountant_run(ctx, 'acc_clean', steps)
-    garbage = {k: data.draw(st.lists(garbage_for_plant(k).filter(lambda g: g[0] != 'reference'
-                                                                  and 'joint_state' not in g[0]), max_size=3),
-                            label=f'garbage at step {k}')
-               for k in range(2, steps)}
-    energy, n, counts = accountant_run(ctx, f'acc_g{next(_names)}', steps, garbage)
-    assert (energy, n) == _clean['acc'][:2] and n == steps
+    def for_accountant(k):            # what it subscribes to: vcu/status and the motor states
+        return garbage_for_plant(k).filter(lambda g: g[0] != 'reference' and 'joint_state' not in g[0])
+    clean, (energy, n, counts), garbage = clean_and_garbage_runs(
+        ctx, data, 'acc', accountant_run, for_accountant, steps, 2)
+    assert (energy, n) == clean[:2] and n == steps
     assert sum(v for k, v in counts.items() if k.startswith('rejected')) == in_window(garbage), counts
 
 
@@ -463,15 +458,10 @@ def player_run(ctx, name, steps, garbage=None):
         node.destroy_node()
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                  HealthCheck.too_slow])
-@given(data=st.data())
+@garbage_examples(40)
 def test_player_steps_only_on_the_valid_end_of_each_step(ctx, data):
     steps = 6
-    if 'player' not in _clean:
-        _clean['player'] = player_run(ctx, 'player_clean', steps)
-    garbage = {k: data.draw(st.lists(garbage_for_player(k), max_size=3), label=f'garbage at step {k}')
-               for k in range(steps)}
-    refs, done, counts = player_run(ctx, f'player_g{next(_names)}', steps, garbage)
-    assert refs == _clean['player'][0] and len(refs) == steps and done is True
+    clean, (refs, done, counts), garbage = clean_and_garbage_runs(
+        ctx, data, 'player', player_run, garbage_for_player, steps, 0)
+    assert refs == clean[0] and len(refs) == steps and done is True
     assert sum(v for k, v in counts.items() if k.startswith('rejected')) == sum(len(g) for g in garbage.values())
