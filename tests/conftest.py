@@ -15,13 +15,16 @@ LOOPBACK = {'ROS_LOCALHOST_ONLY': '1', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHO
 # before anything in this process touches rclpy
 os.environ.update(LOOPBACK)
 
-# distinct ROS domain ids in 100..199, offset by pid so that concurrent sessions rarely collide
-_DOMAINS = itertools.count(100 + (os.getpid() % 9) * 11)
+# ROS domain ids 100..229 (Fast DDS on Linux takes up to 232), handed out in turn from a start
+# offset by the pid so that concurrent sessions rarely collide; after 130 they wrap around (the
+# graphs of earlier tests have ended by then).
+_FIRST, _COUNT = 100, 130
+_DOMAINS = itertools.count((os.getpid() % 13) * 10)
 
 
 def next_domain_id() -> int:
-    d = next(_DOMAINS)
-    assert 100 <= d < 200
+    d = _FIRST + next(_DOMAINS) % _COUNT
+    assert _FIRST <= d < _FIRST + _COUNT
     return d
 
 

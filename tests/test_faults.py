@@ -155,8 +155,11 @@ def test_sigkilled_accountant_loses_at_most_a_second_and_resumes(tmp_path, domai
     env = domains.set(domains.next_id())
     summary_path, ts_path = tmp_path / 'summary.json', tmp_path / 'ts.csv'
     ckpt = Path(str(summary_path) + '.checkpoint.json')
+    # (a generous motor timeout: the restart takes CPU from the graph, and a motor only late must
+    # not count as silent here)
     p = ev_run(env, '--processes', '--mode', 'realtime', '--realtime-factor', '10', '--max-steps', '1200',
-               '--summary-json', str(summary_path), '--timeseries-csv', str(ts_path))
+               '--summary-json', str(summary_path), '--timeseries-csv', str(ts_path),
+               '-p', 'vehicle_sim:motor_timeout_s:=30.0')
     from ev_msgs_py import contract as C
     import rclpy
     from rclpy.executors import SingleThreadedExecutor

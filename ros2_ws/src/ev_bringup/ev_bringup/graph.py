@@ -430,7 +430,7 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
             respawns = 0
             while True:
                 if flag.signum is not None:
-                    raise Interrupted(flag.signum, watch.sim_s)
+                    raise Interrupted(flag.signum, watch.sim_s if watch.sim_s is not None else _checkpoint_sim_s(o))
                 ended = [(s, p, log) for s, p, log in sup.children if p.poll() is not None]
                 for s, p, log in ended:
                     if s.name.startswith('motor_') and s.name not in survived:
@@ -475,6 +475,16 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
             if watch is not None:
                 watch.close()
             bar.done()
+
+
+def _checkpoint_sim_s(o: GraphOptions) -> float | None:
+    """Sim time of the accountant's last checkpoint (each sim second): the interrupt message's
+    fallback when the clock watch has not heard the clock (discovery is slow on a loaded host)."""
+    try:
+        with open(o.summary_json + '.checkpoint.json') as f:
+            return json.load(f)['last_end_ns'] / 1e9
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def _cycle_length_s(o: GraphOptions) -> float | None:

@@ -64,6 +64,7 @@ class LossAccountantNode(Node):
         self.next_summary_ns = None
         self.available = (1.0,) * 4
         self.silent: set[str] = set()
+        self.timeouts_seen: set[tuple[str, float]] = set()
         self.loops: list[dict] = []
         self.loop_index = None
         self.loop_start: dict = {}
@@ -92,6 +93,7 @@ class LossAccountantNode(Node):
             self.create_subscription(JointState, t, g(lambda m, w=w: self.on_motor(w, m), t), C.STEP_QOS)
         self.create_subscription(JointState, C.VCU_STATUS, g(self.on_vcu, C.VCU_STATUS), C.STEP_QOS)
         self.create_subscription(Header, C.CYCLE_EVENT, g(self.on_event, C.CYCLE_EVENT), C.LATCHED_QOS)
+        self.create_subscription(Header, C.MOTOR_TIMEOUTS, g(self.on_motor_timeout, C.MOTOR_TIMEOUTS), C.STEP_QOS)
         self.create_timer(0.5, self.try_add)      # steps held for a silent motor go on after missing_after_s
 
     # --- inputs -------------------------------------------------------------------------
@@ -115,6 +117,18 @@ class LossAccountantNode(Node):
             self.vcu[ns] = v
             self.vcu_wall[ns] = time.monotonic()
         self.try_add()
+
+    def on_motor_timeout(self, msg: Header):
+        """The plant went on without a motor for a step: a fault in the summary (so a healthy
+        motor that was only late, on a starved machine, does not change the numbers unseen)."""
+        if msg.frame_id not in C.WHEELS:
+            raise X.ContractError(f'frame_id {msg.frame_id!r} is not a wheel')
+        t_s = X.stamp_ns(msg.stamp) / X.NS
+        key = (msg.frame_id, t_s)
+        if key not in self.timeouts_seen:
+            self.timeouts_seen.add(key)
+            self.record_fault(t_s, msg.frame_id, 'timed out', 'the plant went on without it for this step '
+                              '(open-circuit drag, no DC power)')
 
     def on_event(self, msg: Header):
         if msg.frame_id == 'cycle_end':

@@ -31,7 +31,7 @@ class VehicleSimNode(Node):
         rear = declare_section(self, 'motor', 'pmsm2', prefix='rear_motor')
         inverter = declare_section(self, 'inverter', 'inverter')
         self.drives = Drivetrain.four_wheel(front, rear, inverter).drives   # a failed drive's drag
-        self.motor_timeout_s = float_param(self, 'motor_timeout_s', 1.0,
+        self.motor_timeout_s = float_param(self, 'motor_timeout_s', 5.0,
                                            'a motor that does not answer a step within this wall time '
                                            'counts as failed for it (no torque, open-circuit drag)', 1e-3, 3600.0)
         self.core: CL.Plant | None = None
