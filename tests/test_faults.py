@@ -194,8 +194,9 @@ def test_sigkilled_accountant_loses_at_most_a_second_and_resumes(tmp_path, domai
             p.kill()
             p.wait()
     print(f'\naccountant killed at sim {t_kill:.2f} s; its checkpoint reached {t_ckpt:.2f} s; CSV rows {len(rows)}')
-    # the incremental record lost at most the last sim second (+ one step in flight)
-    assert t_kill - 1.0 - 0.1 - 1e-9 <= t_ckpt <= t_kill + 0.1 + 1e-9
+    # the incremental record lost at most the last sim second; t_kill is the newest status the
+    # test saw, which the accountant may not have processed yet (allow 0.5 s of lag behind it)
+    assert t_kill - 1.0 - 0.5 - 1e-9 <= t_ckpt <= t_kill + 0.1 + 1e-9
     assert len(rows) >= state['csv_rows'] and float(rows[state['csv_rows'] - 1][0]) == pytest.approx(t_ckpt - 0.1)
     assert 'restarting it from its checkpoint' in err
     kinds = [(f['component'], f['fault']) for f in summary['faults']]
