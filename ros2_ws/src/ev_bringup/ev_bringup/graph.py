@@ -73,10 +73,6 @@ class SignalFlag:
         return False
 
 
-NODE_NAMES = ('cycle_player', 'vcu', 'motor_fl', 'motor_fr', 'motor_rl', 'motor_rr', 'vehicle_sim',
-              'loss_accountant', 'bag_recorder')
-
-
 @dataclass
 class GraphOptions:
     cycle: str = 'udds'
@@ -130,6 +126,10 @@ def graph_spec(o: GraphOptions) -> list[NodeSpec]:
             specs[0].params['extra_subscribers'] = extra
         specs.append(NodeSpec('ev_bringup', 'bag_recorder', 'bag_recorder', {
             'bag_dir': o.record_dir, 'storage': o.record_storage, 'topics': topics}))
+    unknown = sorted(set(o.extra) - {s.name for s in specs})
+    if unknown:
+        raise ValueError(f"parameters for '{unknown[0]}': no such node in the graph "
+                         f"(nodes: {', '.join(s.name for s in specs)})")
     for s in specs:
         s.params.update(o.extra.get(s.name, {}))
     return specs

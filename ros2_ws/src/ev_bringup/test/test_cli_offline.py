@@ -119,3 +119,14 @@ def test_text_mode_prints_tables(ev):
     assert lines[1].split()[:3] == ['drive', 'motor', 'torque']
     assert [ln.split()[:2] for ln in lines[2:]] == [['fl', 'pmsm1'], ['fr', 'pmsm1'], ['rl', 'pmsm2'], ['rr', 'pmsm2']]
     assert sum(float(ln.split()[2]) for ln in lines[2:]) == pytest.approx(120.0, abs=0.003)
+
+
+@pytest.mark.parametrize('param, message', [
+    ('vehicle_sim:motor_timeout_s=0.3', "expected NODE:NAME:=VALUE"),
+    ('vehicle:motor_timeout_s:=0.3', "parameters for 'vehicle': no such node in the graph (nodes: cycle_player, vcu, "),
+    ('vcu:kp_nm_per_mps:=[1, 2]', 'value must be a number, true/false or text'),
+])
+def test_run_refuses_a_bad_param_before_starting_anything(capsys, param, message):
+    assert main(['run', '-p', param]) == 2
+    out, err = capsys.readouterr()
+    assert out == '' and message in err and err.count('\n') == 1, err

@@ -357,7 +357,7 @@ def failed_drive_state(drive: MotorDrive, speed_start_radps: float, speed_end_ra
     w0, w = speed_start_radps, 0.5 * (speed_start_radps + speed_end_radps)
     t = drive.open_circuit_drag_nm(w0)
     out = t * w
-    iron, fric = drive.open_circuit_loss_w(w0)
+    iron, fric = drive.open_circuit_loss_w(w0)          # only for the split into iron and friction
     share = iron / (iron + fric) if iron + fric > 0 else 0.0
     loss = -out
     st = dict.fromkeys(MOTOR_STATE_KEYS, 0.0)

@@ -52,6 +52,8 @@ class LossAccountantNode(Node):
         self.period_s = float_param(self, 'summary_period_s', 1.0, 'summary period in sim time', 0.0, 1e6)
         self.missing_after_steps = 10     # a state this many steps and ...
         self.missing_after_s = 2.0        # ... this many wall seconds overdue will not come
+        self.unheard_after_s = 30.0       # (for a motor not heard from since start: discovery can be slow)
+        self.heard: set[str] = set()      # motors whose states this process has received
         self.vcu_wall: dict[int, float] = {}
         self.meta = {k: self.declare_parameter(k, '', ParameterDescriptor(description=f'{k} label for the summary', **ro)).value
                      for k in ('cycle', 'strategy', 'front', 'rear')}
@@ -102,6 +104,7 @@ class LossAccountantNode(Node):
         vals = X.read_labelled(msg, C.MOTOR_FIELDS)
         if self.last_ns is not None and ns <= self.last_ns:
             return                                          # repeated step
+        self.heard.add(wheel)
         self.motors.setdefault(ns, {}).setdefault(wheel, dict(zip(C.MOTOR_FIELDS, vals)))
         self.try_add()
 
@@ -121,13 +124,12 @@ class LossAccountantNode(Node):
     def on_motor_timeout(self, msg: Header):
         """The plant went on without a motor for a step: a fault in the summary (so a healthy
         motor that was only late, on a starved machine, does not change the numbers unseen)."""
-        if msg.frame_id not in C.WHEELS:
-            raise X.ContractError(f'frame_id {msg.frame_id!r} is not a wheel')
-        t_s = X.stamp_ns(msg.stamp) / X.NS
-        key = (msg.frame_id, t_s)
+        i, ns = X.read_motor_timeout(msg)
+        t_s = ns / X.NS
+        key = (C.WHEELS[i], t_s)
         if key not in self.timeouts_seen:
             self.timeouts_seen.add(key)
-            self.record_fault(t_s, msg.frame_id, 'timed out', 'the plant went on without it for this step '
+            self.record_fault(t_s, C.WHEELS[i], 'timed out', 'the plant went on without it for this step '
                               '(open-circuit drag, no DC power)')
 
     def on_event(self, msg: Header):
@@ -141,7 +143,8 @@ class LossAccountantNode(Node):
         counts as available. A motor state still missing when a status ten steps later is in and
         two wall seconds have passed will not come (the plant went on without that motor): the
         motor counts as failed for that step. (Both conditions: a late-joining accountant gets
-        each writer's history in a burst, so step order across topics says nothing then.)"""
+        each writer's history in a burst, so step order across topics says nothing then; and 30 s
+        for a motor this process has not heard from yet, whose writer it may not have matched.)"""
         while self.vcu:
             ns = min(self.vcu)
             vcu = self.vcu[ns]
@@ -150,7 +153,8 @@ class LossAccountantNode(Node):
             missing = [w for w, a in zip(C.WHEELS, avail) if a and w not in states]
             if missing:
                 horizon = ns + self.missing_after_steps * int(round(vcu['step_s'] * X.NS))
-                if max(self.vcu) < horizon or time.monotonic() - self.vcu_wall[ns] < self.missing_after_s:
+                wait_s = self.missing_after_s if self.heard.issuperset(missing) else self.unheard_after_s
+                if max(self.vcu) < horizon or time.monotonic() - self.vcu_wall[ns] < wait_s:
                     break
             self.add_step(ns, vcu, states, avail, missing)
         self.maybe_finish()

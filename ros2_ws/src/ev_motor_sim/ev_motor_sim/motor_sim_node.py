@@ -10,7 +10,6 @@ from sensor_msgs.msg import JointState
 from ev_core import closed_loop as CL
 from ev_msgs_py import contract as C
 from ev_msgs_py import convert as X
-from ev_msgs_py.convert import ContractError
 from ev_msgs_py.diagnostics import OK, Diagnostics, StepWindow
 from ev_msgs_py.node_main import run_node
 from ev_msgs_py.params_ros import declare_section, float_param
@@ -92,10 +91,7 @@ class MotorSimNode(Node):
         if self.last_joint and ns <= self.last_joint[0]:
             return                                               # a repeat, or older
         self.window.check(ns, 'reference')
-        dt = X.read_labelled(msg, C.REFERENCE_FIELDS)[2]
-        if not dt > 0.0:
-            raise ContractError(f'step_s = {dt} must be > 0')
-        self.steps.setdefault(ns, dt)
+        self.steps.setdefault(ns, X.read_reference(msg)[2])
         self.try_respond(ns)
 
     def try_respond(self, ns: int):

@@ -83,9 +83,7 @@ class VehicleSimNode(Node):
                 self.pub_battery.publish(self.last_battery[1])
             return
         self.window.check(ns, 'reference')
-        ref = X.read_labelled(msg, C.REFERENCE_FIELDS)
-        if not ref[2] > 0.0:
-            raise ContractError(f'step_s = {ref[2]} must be > 0')
+        ref = X.read_reference(msg)
         if self.core is None:                 # first step: start at the reference speed
             if ref[0] < 0.0:
                 raise ContractError(f'speed_reference_mps = {ref[0]} is negative')

@@ -11,7 +11,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import BatteryState, JointState
 from std_msgs.msg import Header
 
-from .contract import COMMAND_NAMES, WHEEL_JOINTS
+from .contract import COMMAND_NAMES, REFERENCE_FIELDS, WHEEL_JOINTS, WHEELS
 
 NS = 1_000_000_000
 
@@ -75,6 +75,14 @@ def _finite(values: list[float], names: Sequence[str], text: str, allow_nan: Seq
             if not math.isfinite(v) and not (math.isnan(v) and n in allow_nan):
                 raise ContractError(text.format(n, v))
     return values
+
+
+def read_reference(msg: JointState) -> list[float]:
+    """A reference step's REFERENCE_FIELDS values, checked: labels, finite, step_s > 0."""
+    ref = read_labelled(msg, REFERENCE_FIELDS)
+    if not ref[2] > 0.0:
+        raise ContractError(f'step_s = {ref[2]} must be > 0')
+    return ref
 
 
 def as_dict(msg: JointState) -> dict[str, float]:
@@ -204,6 +212,13 @@ def summary_array(ns: int, name: str, summary: Mapping, final: bool) -> Diagnost
     st.values = [KeyValue(key=k, value=v) for k, v in kv]
     arr.status = [st]
     return arr
+
+
+def read_motor_timeout(h: Header) -> tuple[int, int]:
+    """(wheel index, step stamp ns) of a motors/timeouts event."""
+    if h.frame_id not in WHEELS:
+        raise ContractError(f'frame_id {h.frame_id!r} is not a wheel ({", ".join(WHEELS)})')
+    return WHEELS.index(h.frame_id), stamp_ns(h.stamp)
 
 
 def event(ns: int, what: str) -> Header:

@@ -141,11 +141,11 @@ class StepWindow:
         self.current_ns: int | None = None
         self.dt_ns: int | None = None
 
-    def check(self, ns: int, what: str, allow_current: bool = True) -> None:
+    def check(self, ns: int, what: str) -> None:
         cur = self.current_ns
         if cur is None:
             return
-        if ns < cur or (ns == cur and not allow_current):
+        if ns < cur:
             raise ContractError(f'{what} stamp {ns / NS:.3f} s is older than the current step {cur / NS:.3f} s')
         if self.dt_ns and ns > cur + self.ahead_steps * self.dt_ns:
             raise ContractError(f'{what} stamp {ns / NS:.3f} s is more than {self.ahead_steps} steps ahead of '

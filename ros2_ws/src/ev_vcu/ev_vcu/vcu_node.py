@@ -13,7 +13,6 @@ from ev_core import closed_loop as CL
 from ev_core.split import parse_strategy
 from ev_msgs_py import contract as C
 from ev_msgs_py import convert as X
-from ev_msgs_py.convert import ContractError
 from ev_msgs_py.diagnostics import OK, Diagnostics, StepWindow
 from ev_msgs_py.node_main import run_node
 from ev_msgs_py.params_ros import declare_section, float_param, tunable
@@ -83,9 +82,7 @@ class VcuNode(Node):
             self.pub_status.publish(self.last[2])
             return
         self.window.check(ns, 'reference')
-        ref = X.read_labelled(msg, C.REFERENCE_FIELDS)
-        if not ref[2] > 0.0:
-            raise ContractError(f'step_s = {ref[2]} must be > 0')
+        ref = X.read_reference(msg)
         if ns in self.refs:
             self.diag.flag(OK, 'duplicate reference', 'duplicate reference ignored')
         self.refs.setdefault(ns, ref)
@@ -103,10 +100,7 @@ class VcuNode(Node):
 
     def on_motor_timeout(self, msg: Header):
         """The plant went on without a motor for a step: count consecutive silent steps."""
-        if msg.frame_id not in C.WHEELS:
-            raise ContractError(f'frame_id {msg.frame_id!r} is not a wheel ({", ".join(C.WHEELS)})')
-        i = C.WHEELS.index(msg.frame_id)
-        ns = X.stamp_ns(msg.stamp)
+        i, ns = X.read_motor_timeout(msg)
         last = self.silent_last[i]
         if last is not None and ns <= last:
             return                                          # a repeat

@@ -56,15 +56,12 @@ def options(args):
 def parse_params(items: list[str]) -> dict:
     """``NODE:NAME:=VALUE`` items -> {node: {name: value}}; VALUE parsed as YAML (safely)."""
     import yaml
-    from ..graph import NODE_NAMES
     out: dict = {}
     for item in items:
         head, sep, text = item.partition(':=')
         node, _, name = head.partition(':')
         if not sep or not node or not name:
             raise ValueError(f'--param {item!r}: expected NODE:NAME:=VALUE, e.g. vehicle_sim:motor_timeout_s:=0.3')
-        if node not in NODE_NAMES:
-            raise ValueError(f"--param {item!r}: no node '{node}' in the graph (nodes: {', '.join(NODE_NAMES)})")
         try:
             value = yaml.safe_load(text) if text else ''
         except yaml.YAMLError as exc:
@@ -118,11 +115,12 @@ def validate(args):
 def main(args) -> int:
     from ev_core.report import loss_table
 
-    from ..graph import LOOPBACK_ENV, Interrupted, run_composed, run_processes
+    from ..graph import LOOPBACK_ENV, Interrupted, graph_spec, run_composed, run_processes
     validate(args)
+    o = options(args)
+    graph_spec(o)                # a -p for a node the graph does not have: refused before any start
     if not args.network:
         os.environ.update(LOOPBACK_ENV)
-    o = options(args)
     try:
         if args.processes:
             summary = run_processes(o, network=args.network, progress=not args.json, timeout_s=args.timeout)
