@@ -94,6 +94,7 @@ class GraphOptions:
     record_storage: str = 'mcap'                  # mcap or sqlite3
     record_topics: list = field(default_factory=list)   # relative graph topics ([] = all)
     extra: dict = field(default_factory=dict)     # node name -> extra parameters
+    intra_process: bool = True                    # composed: in-process delivery (ev_msgs_py.intra)
 
 
 def graph_spec(o: GraphOptions) -> list[NodeSpec]:
@@ -187,12 +188,15 @@ def run_composed(o: GraphOptions, progress: bool = True, timeout_s: float | None
     from rclpy.parameter import Parameter
     from rclpy.task import Future
 
+    from ev_msgs_py import intra
     from ev_msgs_py.node_main import spin_until
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx)      # a non-default context: rclpy installs no signal handlers
     nodes = {}
     ex = EventsExecutor(context=ctx)
+    if o.intra_process:
+        intra.enable(ctx, ex.create_task)
     with SignalFlag() as flag:
         try:
             ns = o.namespace if not o.namespace or o.namespace.startswith('/') else '/' + o.namespace
@@ -250,6 +254,7 @@ def run_composed(o: GraphOptions, progress: bool = True, timeout_s: float | None
                 ex.remove_node(n)
                 n.destroy_node()
             ex.shutdown()
+            intra.disable(ctx)
             rclpy.shutdown(context=ctx)
 
 

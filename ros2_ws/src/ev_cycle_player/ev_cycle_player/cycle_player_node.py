@@ -27,6 +27,7 @@ from ev_core.closed_loop import reference_points
 from ev_core.cycles import load_cycle
 from ev_msgs_py import contract as C
 from ev_msgs_py import convert as X
+from ev_msgs_py import intra
 from ev_msgs_py.diagnostics import Diagnostics
 from ev_msgs_py.node_main import run_node
 
@@ -80,11 +81,11 @@ class CyclePlayer(Node):
         self.periods = array('d')       # step periods (wall s): 8 bytes a step, not a float object
         self.overruns = 0
         self.completed = -1
-        self.pub_clock = self.create_publisher(Clock, C.CLOCK, C.CLOCK_QOS)
-        self.pub_ref = self.create_publisher(X.JointState, C.REFERENCE, C.STEP_QOS)
+        self.pub_clock = intra.publisher(self, Clock, C.CLOCK, C.CLOCK_QOS)
+        self.pub_ref = intra.publisher(self, X.JointState, C.REFERENCE, C.STEP_QOS)
         self.pub_event = self.create_publisher(Header, C.CYCLE_EVENT, C.LATCHED_QOS)
         self.diag = Diagnostics(self)
-        self.create_subscription(JointState, C.JOINT_STATES, self.diag.guard(self.on_plant_state, C.JOINT_STATES), C.STEP_QOS)
+        intra.subscription(self, JointState, C.JOINT_STATES, self.diag.guard(self.on_plant_state, C.JOINT_STATES), C.STEP_QOS)
         self._clock_msg = Clock()
         self._ref = None
         self.t_start = time.monotonic()
@@ -99,7 +100,7 @@ class CyclePlayer(Node):
         for topic in filter(None, self.extra_subscribers):
             need[topic] = need.get(topic, 0) + 1
         for topic, n in need.items():
-            have = self.count_subscribers(self.resolve_topic_name(topic))
+            have = intra.subscriber_count(self, topic)
             if have < n:
                 out.append(f'{topic} ({have}/{n} subscribers)')
         matched = self.pub_ref.get_subscription_count()      # seen from this writer: matched

@@ -22,6 +22,7 @@ from ev_core.drivetrain import Drivetrain
 from ev_core.engine import ENERGY_KEYS
 from ev_msgs_py import contract as C
 from ev_msgs_py import convert as X
+from ev_msgs_py import intra
 from ev_msgs_py.diagnostics import Diagnostics
 from ev_msgs_py.node_main import run_node
 from ev_msgs_py.params_ros import declare_section, float_param
@@ -92,10 +93,10 @@ class LossAccountantNode(Node):
         g = self.diag.guard
         for w in C.WHEELS:
             t = C.motor_state_topic(w)
-            self.create_subscription(JointState, t, g(lambda m, w=w: self.on_motor(w, m), t), C.STEP_QOS)
-        self.create_subscription(JointState, C.VCU_STATUS, g(self.on_vcu, C.VCU_STATUS), C.STEP_QOS)
+            intra.subscription(self, JointState, t, g(lambda m, w=w: self.on_motor(w, m), t), C.STEP_QOS)
+        intra.subscription(self, JointState, C.VCU_STATUS, g(self.on_vcu, C.VCU_STATUS), C.STEP_QOS)
         self.create_subscription(Header, C.CYCLE_EVENT, g(self.on_event, C.CYCLE_EVENT), C.LATCHED_QOS)
-        self.create_subscription(Header, C.MOTOR_TIMEOUTS, g(self.on_motor_timeout, C.MOTOR_TIMEOUTS), C.STEP_QOS)
+        intra.subscription(self, Header, C.MOTOR_TIMEOUTS, g(self.on_motor_timeout, C.MOTOR_TIMEOUTS), C.STEP_QOS)
         self.create_timer(0.5, self.try_add)      # steps held for a silent motor go on after missing_after_s
 
     # --- inputs -------------------------------------------------------------------------

@@ -10,6 +10,7 @@ from sensor_msgs.msg import JointState
 from ev_core import closed_loop as CL
 from ev_msgs_py import contract as C
 from ev_msgs_py import convert as X
+from ev_msgs_py import intra
 from ev_msgs_py.diagnostics import OK, Diagnostics, StepWindow
 from ev_msgs_py.node_main import run_node
 from ev_msgs_py.params_ros import declare_section, float_param
@@ -39,12 +40,12 @@ class MotorSimNode(Node):
         self._joint = self._state = None          # the outgoing messages, refilled each step
         self.window = StepWindow()
         self.diag = Diagnostics(self)
-        self.pub_joint = self.create_publisher(JointState, C.motor_joint_topic(self.wheel), C.STEP_QOS)
-        self.pub_state = self.create_publisher(JointState, C.motor_state_topic(self.wheel), C.STEP_QOS)
+        self.pub_joint = intra.publisher(self, JointState, C.motor_joint_topic(self.wheel), C.STEP_QOS)
+        self.pub_state = intra.publisher(self, JointState, C.motor_state_topic(self.wheel), C.STEP_QOS)
         g = self.diag.guard
-        self.create_subscription(JointState, C.COMMAND, g(self.on_command, C.COMMAND), C.STEP_QOS)
-        self.create_subscription(JointState, C.JOINT_STATES, g(self.on_joint_states, C.JOINT_STATES), C.STEP_QOS)
-        self.create_subscription(JointState, C.REFERENCE, g(self.on_reference, C.REFERENCE), C.STEP_QOS)
+        intra.subscription(self, JointState, C.COMMAND, g(self.on_command, C.COMMAND), C.STEP_QOS)
+        intra.subscription(self, JointState, C.JOINT_STATES, g(self.on_joint_states, C.JOINT_STATES), C.STEP_QOS)
+        intra.subscription(self, JointState, C.REFERENCE, g(self.on_reference, C.REFERENCE), C.STEP_QOS)
 
     def on_command(self, msg: JointState):
         ns, motor, _ = X.read_command(msg)

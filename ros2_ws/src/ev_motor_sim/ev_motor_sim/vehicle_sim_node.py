@@ -16,6 +16,7 @@ from ev_core import closed_loop as CL
 from ev_core.drivetrain import Drivetrain
 from ev_msgs_py import contract as C
 from ev_msgs_py import convert as X
+from ev_msgs_py import intra
 from ev_msgs_py.convert import ContractError
 from ev_msgs_py.diagnostics import Diagnostics, StepWindow
 from ev_msgs_py.node_main import run_node
@@ -48,17 +49,17 @@ class VehicleSimNode(Node):
         self.integrated: dict[int, tuple[int, tuple[int, ...], float]] = {}
         self.window = StepWindow()
         self.diag = Diagnostics(self)
-        self.pub_odom = self.create_publisher(Odometry, C.ODOM, C.STEP_QOS)
-        self.pub_joints = self.create_publisher(JointState, C.JOINT_STATES, C.STEP_QOS)
-        self.pub_battery = self.create_publisher(BatteryState, C.BATTERY, C.STEP_QOS)
-        self.pub_timeouts = self.create_publisher(Header, C.MOTOR_TIMEOUTS, C.STEP_QOS)
+        self.pub_odom = intra.publisher(self, Odometry, C.ODOM, C.STEP_QOS)
+        self.pub_joints = intra.publisher(self, JointState, C.JOINT_STATES, C.STEP_QOS)
+        self.pub_battery = intra.publisher(self, BatteryState, C.BATTERY, C.STEP_QOS)
+        self.pub_timeouts = intra.publisher(self, Header, C.MOTOR_TIMEOUTS, C.STEP_QOS)
         g = self.diag.guard
-        self.create_subscription(JointState, C.REFERENCE, g(self.on_reference, C.REFERENCE), C.STEP_QOS)
-        self.create_subscription(JointState, C.VCU_STATUS, g(self.on_status, C.VCU_STATUS), C.STEP_QOS)
+        intra.subscription(self, JointState, C.REFERENCE, g(self.on_reference, C.REFERENCE), C.STEP_QOS)
+        intra.subscription(self, JointState, C.VCU_STATUS, g(self.on_status, C.VCU_STATUS), C.STEP_QOS)
         for i, w in enumerate(C.WHEELS):
-            self.create_subscription(JointState, C.motor_joint_topic(w),
+            intra.subscription(self, JointState, C.motor_joint_topic(w),
                                      g(lambda m, i=i: self.on_motor_joint(i, m), C.motor_joint_topic(w)), C.STEP_QOS)
-            self.create_subscription(JointState, C.motor_state_topic(w),
+            intra.subscription(self, JointState, C.motor_state_topic(w),
                                      g(lambda m, i=i: self.on_motor_state(i, m), C.motor_state_topic(w)), C.STEP_QOS)
         self.create_timer(min(0.05, self.motor_timeout_s / 4), self.check_timeouts)
 

@@ -23,6 +23,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from . import contract as C
+from . import intra
 from .convert import NS, ContractError, set_stamp
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
@@ -42,7 +43,7 @@ class Diagnostics:
         self.node = node
         self.period_ns = int(round(period_s * NS))
         self.stale_after_s = stale_after_s
-        self.pub = node.create_publisher(DiagnosticArray, C.DIAGNOSTICS, DIAGNOSTICS_QOS)
+        self.pub = intra.publisher(node, DiagnosticArray, C.DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.name = node.get_fully_qualified_name()
         self.flags: dict[str, tuple[bytes, str]] = {}     # this period: key -> (worst level, text)
         self.counts: dict[str, int] = {}                  # since start: key -> times flagged

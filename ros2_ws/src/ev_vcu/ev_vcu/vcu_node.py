@@ -13,6 +13,7 @@ from ev_core import closed_loop as CL
 from ev_core.split import parse_strategy
 from ev_msgs_py import contract as C
 from ev_msgs_py import convert as X
+from ev_msgs_py import intra
 from ev_msgs_py.diagnostics import OK, Diagnostics, StepWindow
 from ev_msgs_py.node_main import run_node
 from ev_msgs_py.params_ros import declare_section, float_param, tunable
@@ -54,12 +55,12 @@ class VcuNode(Node):
         self.silent_run = [0] * 4                           # ... and how many steps in a row
         self.window = StepWindow()
         self.diag = Diagnostics(self)
-        self.pub_cmd = self.create_publisher(JointState, C.COMMAND, C.STEP_QOS)
-        self.pub_status = self.create_publisher(JointState, C.VCU_STATUS, C.STEP_QOS)
+        self.pub_cmd = intra.publisher(self, JointState, C.COMMAND, C.STEP_QOS)
+        self.pub_status = intra.publisher(self, JointState, C.VCU_STATUS, C.STEP_QOS)
         g = self.diag.guard
-        self.create_subscription(JointState, C.REFERENCE, g(self.on_reference, C.REFERENCE), C.STEP_QOS)
-        self.create_subscription(JointState, C.JOINT_STATES, g(self.on_wheels, C.JOINT_STATES), C.STEP_QOS)
-        self.create_subscription(Header, C.MOTOR_TIMEOUTS, g(self.on_motor_timeout, C.MOTOR_TIMEOUTS), C.STEP_QOS)
+        intra.subscription(self, JointState, C.REFERENCE, g(self.on_reference, C.REFERENCE), C.STEP_QOS)
+        intra.subscription(self, JointState, C.JOINT_STATES, g(self.on_wheels, C.JOINT_STATES), C.STEP_QOS)
+        intra.subscription(self, Header, C.MOTOR_TIMEOUTS, g(self.on_motor_timeout, C.MOTOR_TIMEOUTS), C.STEP_QOS)
 
     @staticmethod
     def check_gains(g) -> str | None:

@@ -27,6 +27,9 @@ def add_arguments(p):
     p.add_argument('--timeseries-csv', default='', help='write the per-step time series CSV here')
     p.add_argument('--namespace', default='', help='namespace of the whole graph (isolates it)')
     p.add_argument('--processes', action='store_true', help='one process per node, as ros2 run would')
+    p.add_argument('--no-intra-process', dest='intra_process', action='store_false',
+                   help='composed mode: deliver between the nodes through DDS too (every node a full DDS '
+                        'endpoint, as in --processes; slower)')
     p.add_argument('--network', action='store_true',
                    help='allow DDS discovery beyond this machine (default: loopback only)')
     p.add_argument('--record', default='', metavar='DIR',
@@ -50,7 +53,7 @@ def options(args):
                         timeseries_csv=os.path.abspath(args.timeseries_csv) if args.timeseries_csv else '',
                         record_dir=os.path.abspath(args.record) if args.record else '',
                         record_storage=args.storage, record_topics=list(args.topics or []),
-                        extra=parse_params(args.param))
+                        extra=parse_params(args.param), intra_process=args.intra_process)
 
 
 def parse_params(items: list[str]) -> dict:
