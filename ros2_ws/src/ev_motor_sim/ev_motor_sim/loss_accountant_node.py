@@ -198,7 +198,8 @@ class LossAccountantNode(Node):
             while self.next_summary_ns <= nxt:
                 self.next_summary_ns += int(self.period_s * X.NS)
             self.checkpoint()
-            self.pub_summary.publish(X.summary_array(nxt, 'loss_accountant', self.summary_dict(), final=False))
+            if self.pub_summary.get_subscription_count():    # built only for readers (the final one always)
+                self.pub_summary.publish(X.summary_array(nxt, 'loss_accountant', self.summary_dict(), final=False))
         self.diag.step(ns, lambda: {'sim_time_s': t_s, 'steps': self.core.steps,
                                     'total_loss_j': self.core.energy_j['total_loss'],
                                     'faults': len(self.core.faults)})

@@ -49,7 +49,7 @@ class Diagnostics:
         self.counts: dict[str, int] = {}                  # since start: key -> times flagged
         self.next_ns: int | None = None
         self.last_ns: int | None = None
-        self.last_values: Mapping = {}
+        self.last_values: Mapping | Callable[[], Mapping] = {}   # the last step's values (or their maker)
         self.wall_last_step = None
         self.ended = False
         self._stale_reported = False
@@ -101,10 +101,15 @@ class Diagnostics:
             return
         while self.next_ns <= ns:
             self.next_ns += self.period_ns
-        self.last_values = values() if callable(values) else values
-        self.publish(ns, self.last_values)
+        self.last_values = values
+        if self.pub.get_subscription_count():
+            self.publish(ns, values)
+        else:                       # nobody listens: no status is built; the period still ends
+            self.flags.clear()
 
-    def publish(self, ns: int, values: Mapping) -> None:
+    def publish(self, ns: int, values: Mapping | Callable[[], Mapping]) -> None:
+        if callable(values):
+            values = values()
         level = max((lv for lv, _ in self.flags.values()), default=OK)
         texts = [t for lv, t in sorted(self.flags.values(), key=lambda x: x[0], reverse=True)]
         st = self._st
