@@ -103,9 +103,10 @@ class CyclePlayer(Node):
             have = intra.subscriber_count(self, topic)
             if have < n:
                 out.append(f'{topic} ({have}/{n} subscribers)')
-        matched = self.pub_ref.get_subscription_count()      # seen from this writer: matched
-        if matched < need[C.REFERENCE] and not any(m.startswith(C.REFERENCE + ' ') for m in out):
-            out.append(f'{C.REFERENCE} ({matched}/{need[C.REFERENCE]} matched)')
+        for topic, pub in ((C.REFERENCE, self.pub_ref), (C.CYCLE_EVENT, self.pub_event)):
+            matched = pub.get_subscription_count()      # seen from this writer: matched
+            if matched < need[topic] and not any(m.startswith(topic + ' ') for m in out):
+                out.append(f'{topic} ({matched}/{need[topic]} matched)')
         return out
 
     def check_ready(self):
@@ -198,6 +199,14 @@ class CyclePlayer(Node):
             if t:
                 t.cancel()
         self.done_future.set_result(stats)
+
+    def close(self):
+        """Before the node goes: the end event reaches its matched readers (a short run can end
+        before a reader in another process has acknowledged it, and the writer's history goes
+        with the node)."""
+        if self.done_future.done():
+            from rclpy.duration import Duration
+            self.pub_event.wait_for_all_acked(Duration(seconds=2.0))
 
     def diag_values(self) -> dict:
         wall = time.monotonic() - self.t_run

@@ -68,6 +68,7 @@ MIN_SUBSCRIBERS = {
     **{f'motors/{w}/state': 2 for w in WHEELS},        # vehicle_sim, loss_accountant
     **{f'motors/{w}/joint_state': 1 for w in WHEELS},  # vehicle_sim
     MOTOR_TIMEOUTS: 1,       # vcu (drive failure detection)
+    CYCLE_EVENT: 1,          # loss_accountant (every node's diagnostics listen too)
 }
 
 COMMAND_NAMES = tuple(f'{w}_motor' for w in WHEELS) + tuple(f'{w}_brake' for w in WHEELS)
