@@ -1,5 +1,6 @@
 """Real-time factor (sim s / wall s) of the ROS 2 graph on the halved UDDS, composed (one process,
-EventsExecutor) and --processes (one process per node), at 0.1 s and 0.01 s steps; and realtime mode
+EventsExecutor, intra-process delivery; and the same through DDS, --no-intra-process) and
+--processes (one process per node), at 0.1 s and 0.01 s steps; and realtime mode
 at 100 Hz (dt 0.01 s, factor 1): the player's step period p99, jitter p99 and overrun share.
 
 Runs that would take long are cut with max_steps (shown in the table): the 0.01 s cycle has 136 900
@@ -22,11 +23,12 @@ os.environ.setdefault('AMENT_PREFIX_PATH', os.path.dirname(os.path.dirname(sys.e
 
 from ev_bringup.graph import GraphOptions, run_composed, run_processes  # noqa: E402
 
-CASES = [   # (label, mode, dt, max_steps)
-    ('composed', 'composed', 0.1, 0),
-    ('composed', 'composed', 0.01, 15000),
-    ('processes', 'processes', 0.1, 3000),
-    ('processes', 'processes', 0.01, 3000),
+CASES = [   # (label, mode, dt, max_steps, intra-process delivery in composed mode)
+    ('composed', 'composed', 0.1, 0, True),
+    ('composed', 'composed', 0.01, 15000, True),
+    ('composed, DDS', 'composed', 0.1, 0, False),      # ev run --no-intra-process
+    ('processes', 'processes', 0.1, 3000, True),
+    ('processes', 'processes', 0.01, 3000, True),
 ]
 
 
@@ -41,12 +43,12 @@ def run(kind: str, o: GraphOptions) -> tuple[dict, float]:
 
 def main() -> int:
     rows = []
-    for label, kind, dt, n in CASES:
-        s, wall = run(kind, GraphOptions(dt_s=dt, max_steps=n))
+    for label, kind, dt, n, intra in CASES:
+        s, wall = run(kind, GraphOptions(dt_s=dt, max_steps=n, intra_process=intra))
         pl = s['player']
         rows.append((label, dt, s['steps'], s['duration_s'], pl['wall_time_s'], pl['realtime_factor'],
                      s['duration_s'] / wall))
-        print(f'  {label:9s} dt {dt:<5g} {s["steps"]:6d} steps: {pl["realtime_factor"]:6.1f}x', flush=True)
+        print(f'  {label:14s} dt {dt:<5g} {s["steps"]:6d} steps: {pl["realtime_factor"]:6.1f}x', flush=True)
 
     tmp = tempfile.mkdtemp(prefix='bench_graph_')
     stats_path = os.path.join(tmp, 'player_stats.json')
@@ -58,9 +60,9 @@ def main() -> int:
     print()
     print('ev-drivetrain graph, halved UDDS (lockstep; RTF = sim s / wall s of the stepping; '
           '"incl. start" counts node start-up and discovery)')
-    print(f'{"mode":10s} {"dt s":>6s} {"steps":>7s} {"sim s":>8s} {"wall s":>8s} {"RTF":>8s} {"incl. start":>12s}')
+    print(f'{"mode":14s} {"dt s":>6s} {"steps":>7s} {"sim s":>8s} {"wall s":>8s} {"RTF":>8s} {"incl. start":>12s}')
     for label, dt, steps, sim, w, rtf, rtf_all in rows:
-        print(f'{label:10s} {dt:6g} {steps:7d} {sim:8.1f} {w:8.2f} {rtf:8.1f} {rtf_all:12.1f}')
+        print(f'{label:14s} {dt:6g} {steps:7d} {sim:8.1f} {w:8.2f} {rtf:8.1f} {rtf_all:12.1f}')
     print()
     print(f'realtime mode, composed, 100 Hz (dt 0.01 s, factor 1), {st["steps"]} steps = {st["sim_time_s"]:.1f} s sim '
           f'in {st["wall_time_s"]:.2f} s wall:')

@@ -188,11 +188,13 @@ def short(domains):
     b = run_composed(GraphOptions(max_steps=SHORT_STEPS), progress=False, timeout_s=120)
     domains.set(domains.next_id())
     p = run_processes(GraphOptions(max_steps=SHORT_STEPS), progress=False, timeout_s=180)
-    return a, b, p
+    domains.set(domains.next_id())
+    d = run_composed(GraphOptions(max_steps=SHORT_STEPS, intra_process=False), progress=False, timeout_s=180)
+    return a, b, p, d
 
 
 def test_composed_runs_are_deterministic(short):
-    a, b, _ = short
+    a, b, _, _ = short
     assert a['steps'] == SHORT_STEPS
     assert a['energy_j'] == b['energy_j']
     assert a['per_motor_energy_j'] == b['per_motor_energy_j']
@@ -200,10 +202,20 @@ def test_composed_runs_are_deterministic(short):
 
 
 def test_processes_mode_equals_composed(short):
-    a, _, p = short
+    a, _, p, _ = short
     assert p['steps'] == SHORT_STEPS and p['duration_s'] == pytest.approx(300.0, rel=1e-9)
     assert_same(p, a)
     assert p['player']['steps'] == SHORT_STEPS
+
+
+def test_intra_process_delivery_equals_dds_delivery(short):
+    """Composed with in-process delivery (the default) and through DDS (--no-intra-process):
+    the same numbers, bit for bit (same handlers, same order of arithmetic)."""
+    a, _, _, d = short
+    assert d['steps'] == SHORT_STEPS
+    assert d['energy_j'] == a['energy_j']
+    assert d['per_motor_energy_j'] == a['per_motor_energy_j']
+    assert {k: d[k] for k in SCALARS} == {k: a[k] for k in SCALARS}
 
 
 # ---------------------------------------------------------------------------------- 5. namespaces

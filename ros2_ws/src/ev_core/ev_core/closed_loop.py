@@ -31,6 +31,7 @@ from .split import ScalarElrs, parse_strategy, split_fixed
 
 N_WHEELS = 4
 # the labelled fields of a motor's state (ev_msgs_py.contract.MOTOR_FIELDS is this tuple)
+_DRIVE_W = tuple((k, f'{k}_w') for k in DRIVE_KEYS)      # component -> its MOTOR_STATE_KEYS field
 MOTOR_STATE_KEYS = ('torque_command_nm', 'torque_nm', 'speed_radps', 'torque_limit_nm',
                     'pmsm_copper_w', 'pmsm_iron_w', 'pmsm_friction_w',
                     'inverter_conduction_w', 'inverter_dead_time_w', 'inverter_switching_w',
@@ -172,7 +173,7 @@ class MotorSim:
         eff = (out / dc if out > 0 else (dc / out if out < 0 else 0.0)) if dc != 0 else 0.0
         lim = float(self.drive.torque_limit_nm(w)) if w > 0 else self.drive.motor.max_torque_nm
         return {'torque_command_nm': self.command, 'torque_nm': t, 'speed_radps': w, 'torque_limit_nm': lim,
-                **{f'{k}_w': v for k, v in comp.items()}, 'output_w': out, 'dc_power_w': dc,
+                **{kw: comp[k] for k, kw in _DRIVE_W}, 'output_w': out, 'dc_power_w': dc,
                 'efficiency': eff, 'current_pk_a': i_pk, 'voltage_pk_v': v_pk,
                 'voltage_limit_exceeded': float(v_pk > self.voltage_limit_v), 'available': 1.0}
 
@@ -251,9 +252,9 @@ class Accountant:
         over_v = False
         for name, m in motors.items():
             pm = self.per_motor_j.setdefault(name, dict.fromkeys(DRIVE_KEYS + ('output',), 0.0))
-            for k in DRIVE_KEYS:
-                p[k] += m[f'{k}_w']
-                pm[k] += m[f'{k}_w'] * dt_s
+            for k, kw in _DRIVE_W:
+                p[k] += m[kw]
+                pm[k] += m[kw] * dt_s
             wheel += m['output_w']
             pm['output'] += m['output_w'] * dt_s
             over_v = over_v or m['voltage_limit_exceeded'] > 0

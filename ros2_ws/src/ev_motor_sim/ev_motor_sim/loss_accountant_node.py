@@ -28,6 +28,9 @@ from ev_msgs_py.node_main import run_node
 from ev_msgs_py.params_ros import declare_section, float_param
 
 
+_AVAILABLE = tuple(f'{w}_available' for w in C.WHEELS)
+
+
 class LossAccountantNode(Node):
     def __init__(self, node_name: str = 'loss_accountant', **kwargs):
         super().__init__(node_name, **kwargs)
@@ -150,7 +153,7 @@ class LossAccountantNode(Node):
             ns = min(self.vcu)
             vcu = self.vcu[ns]
             states = self.motors.get(ns, {})
-            avail = [vcu[f'{w}_available'] > 0.5 for w in C.WHEELS]
+            avail = [vcu[k] > 0.5 for k in _AVAILABLE]
             missing = [w for w, a in zip(C.WHEELS, avail) if a and w not in states]
             if missing:
                 horizon = ns + self.missing_after_steps * int(round(vcu['step_s'] * X.NS))

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from itertools import repeat
 from typing import Callable
 
 _BUSES: dict[int, 'IntraProcess'] = {}       # id(rclpy context) -> its bus
@@ -48,7 +49,7 @@ class IntraPublisher:
             self.dds.publish(msg)
         if self.callbacks:
             bus = self.bus
-            bus.queue.extend([(cb, msg) for cb in self.callbacks])
+            bus.queue.extend(zip(self.callbacks, repeat(msg)))
             if not bus.scheduled:
                 bus.scheduled = True
                 bus.schedule(bus.drain)

@@ -1,0 +1,161 @@
+"""Intra-process delivery (ev_msgs_py.intra) on a real rclpy context: in order and complete with no
+depth limit, served in slices (timers run in between), DDS writes to outside readers only when
+one is matched, and plain rclpy where no bus is enabled."""
+import time
+
+import pytest
+
+N = 20000
+
+
+@pytest.fixture
+def bus_ctx(domains):
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from ev_msgs_py import intra
+    domains.set(domains.next_id())
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = EventsExecutor(context=ctx)
+    bus = intra.enable(ctx, ex.create_task, slice_s=0.002)
+    nodes = []
+
+    def node(name):
+        n = rclpy.create_node(name, context=ctx)
+        ex.add_node(n)
+        nodes.append(n)
+        return n
+    yield ctx, ex, bus, node
+    for n in nodes:
+        ex.remove_node(n)
+        n.destroy_node()
+    ex.shutdown()
+    intra.disable(ctx)
+    rclpy.shutdown(context=ctx)
+
+
+def header(k):
+    from std_msgs.msg import Header
+    h = Header()
+    h.stamp.sec, h.stamp.nanosec = k // 1000, (k % 1000) * 1_000_000
+    h.frame_id = str(k)
+    return h
+
+
+def spin_until(ex, cond, timeout_s=60.0):
+    from rclpy.task import Future
+    end = time.monotonic() + timeout_s
+    while not cond() and time.monotonic() < end:
+        ex.spin_until_future_complete(Future(), timeout_sec=0.05)
+    return cond()
+
+
+def test_every_message_arrives_in_order_and_timers_run_between_slices(bus_ctx):
+    from std_msgs.msg import Header
+    from ev_msgs_py import contract as C
+    from ev_msgs_py import intra
+    _, ex, bus, node = bus_ctx
+    a, b = node('talker'), node('listener')
+    pub = intra.publisher(a, Header, 'chain', C.STEP_QOS)
+    got, ticks, ticks_while_busy = [], [], []
+
+    def on_msg(m):                       # a chain, as in the lockstep graph: each message sends the next
+        k = int(m.frame_id)
+        got.append(k)
+        busy = sum(1 for _ in range(300))    # some work per message
+        assert busy == 300
+        if k + 1 < N:
+            pub.publish(header(k + 1))
+    intra.subscription(b, Header, 'chain', on_msg, C.STEP_QOS)
+
+    def tick():
+        ticks.append(len(got))
+        if 0 < len(got) < N:
+            ticks_while_busy.append(len(got))
+    b.create_timer(0.001, tick)
+    pub.publish(header(0))
+    assert spin_until(ex, lambda: len(got) == N)
+    assert got == list(range(N))
+    assert bus.delivered == N and not bus.queue
+    assert ticks_while_busy, 'the timer never ran while the chain was being delivered'
+
+
+def test_a_burst_beyond_any_qos_depth_is_not_dropped(bus_ctx):
+    from std_msgs.msg import Header
+    from ev_msgs_py import contract as C
+    from ev_msgs_py import intra
+    _, ex, bus, node = bus_ctx
+    a = node('burst')
+    pub = intra.publisher(a, Header, 'burst', C.STEP_QOS)
+    got = {0: [], 1: []}
+    for i in (0, 1):
+        intra.subscription(node(f'reader{i}'), Header, 'burst', lambda m, i=i: got[i].append(int(m.frame_id)),
+                           C.STEP_QOS)
+    for k in range(10 * C.STEP_HISTORY):
+        pub.publish(header(k))           # 10 x the history depth, all queued before any delivery
+    assert len(bus.queue) == 2 * 10 * C.STEP_HISTORY
+    assert spin_until(ex, lambda: not bus.queue)
+    assert got[0] == got[1] == list(range(10 * C.STEP_HISTORY))
+
+
+def test_dds_write_only_when_an_outside_reader_is_matched(bus_ctx):
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from std_msgs.msg import Header
+    from ev_msgs_py import contract as C
+    from ev_msgs_py import intra
+    _, ex, bus, node = bus_ctx
+    a, b = node('writer'), node('inner')
+    pub = intra.publisher(a, Header, 'observed', C.STEP_QOS)
+    inner = []
+    intra.subscription(b, Header, 'observed', lambda m: inner.append(int(m.frame_id)), C.STEP_QOS)
+    assert intra.subscriber_count(a, 'observed') == 1        # in-process only: no DDS endpoint
+    assert a.count_subscribers('/observed') == 0
+    for k in range(50):                                      # nobody outside: no DDS write at all
+        pub.publish(header(k))
+    assert spin_until(ex, lambda: len(inner) == 50)
+
+    ctx2 = rclpy.Context()                                   # an outside reader (ev echo, a recorder)
+    rclpy.init(context=ctx2)
+    ex2 = EventsExecutor(context=ctx2)
+    outer_node = rclpy.create_node('outside', context=ctx2)
+    ex2.add_node(outer_node)
+    outer = []
+    outer_node.create_subscription(Header, 'observed', lambda m: outer.append(int(m.frame_id)), C.STEP_QOS)
+    try:
+        assert spin_until(ex, lambda: pub.dds.get_subscription_count() == 1)
+        assert pub.get_subscription_count() == 2 and intra.subscriber_count(a, 'observed') == 2
+        for k in range(50, 150):
+            pub.publish(header(k))
+        assert spin_until(ex, lambda: len(inner) == 150)
+        assert spin_until(ex2, lambda: len(outer) == 100)
+        # transient local: the outside reader got what was written after it matched, none of the
+        # samples that had no outside reader (they were never written to DDS)
+        assert outer == list(range(50, 150))
+        assert inner == list(range(150))
+    finally:
+        ex2.remove_node(outer_node)
+        outer_node.destroy_node()
+        ex2.shutdown()
+        rclpy.shutdown(context=ctx2)
+
+
+def test_without_a_bus_it_is_plain_rclpy(domains):
+    import rclpy
+    from rclpy.publisher import Publisher
+    from rclpy.subscription import Subscription
+    from std_msgs.msg import Header
+    from ev_msgs_py import contract as C
+    from ev_msgs_py import intra
+    domains.set(domains.next_id())
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    n = rclpy.create_node('plain', context=ctx)
+    try:
+        assert intra.bus_of(n) is None
+        assert isinstance(intra.publisher(n, Header, 'x', C.STEP_QOS), Publisher)
+        assert isinstance(intra.subscription(n, Header, 'x', lambda m: None, C.STEP_QOS), Subscription)
+        assert intra.subscriber_count(n, 'x') == n.count_subscribers('/x')
+    finally:
+        n.destroy_node()
+        rclpy.shutdown(context=ctx)
