@@ -159,3 +159,47 @@ def test_without_a_bus_it_is_plain_rclpy(domains):
     finally:
         n.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+class CountingPublisher:
+    def __init__(self, readers):
+        self.readers, self.sent = readers, []
+
+    def get_subscription_count(self):
+        return self.readers
+
+    def publish(self, msg):
+        self.sent.append((msg.status[0].level, msg.status[0].message, [(kv.key, kv.value) for kv in msg.status[0].values]))
+
+
+def test_diagnostics_are_built_only_for_a_matched_reader(domains):
+    import rclpy
+    from ev_msgs_py.diagnostics import WARN, Diagnostics
+    domains.set(domains.next_id())
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    n = rclpy.create_node('diag_lazy', context=ctx)
+    try:
+        d = Diagnostics(n, stale_after_s=0)
+        d.pub = CountingPublisher(0)
+        made = []
+
+        def values():
+            made.append(1)
+            return {'x': 1.0}
+        d.warn('limit', 'a limit binds')
+        for k in range(25):                       # 2.5 s sim: periods at 0, 1 and 2 s
+            d.step(k * 100_000_000, values)
+        assert d.pub.sent == [] and made == []    # nobody listens: no status built
+        assert d.flags == {} and d.counts == {'limit': 1}
+        d.pub.readers = 1
+        d.warn('limit', 'a limit binds again')
+        for k in range(25, 35):                   # the period at 3 s
+            d.step(k * 100_000_000, values)
+        assert len(d.pub.sent) == 1 and made == [1]
+        level, text, kvs = d.pub.sent[0]
+        assert level == WARN and text == 'a limit binds again'
+        assert ('x', '1') in kvs and ('count: limit', '2') in kvs
+    finally:
+        n.destroy_node()
+        rclpy.shutdown(context=ctx)
