@@ -1,7 +1,7 @@
 """Real-time factor (sim s / wall s) of the ROS 2 graph on the halved UDDS, composed (one process,
 EventsExecutor, intra-process delivery; and the same through DDS, --no-intra-process) and
 --processes (one process per node), at 0.1 s and 0.01 s steps; and realtime mode
-at 100 Hz (dt 0.01 s, factor 1): the player's step period p99, jitter p99 and overrun share.
+at 100 Hz (dt 0.01 s, factor 1), composed and --processes: the player's step period p99, jitter p99 and overrun share.
 
 Runs that would take long are cut with max_steps (shown in the table): the 0.01 s cycle has 136 900
 steps, several minutes of wall time. DDS stays on loopback, in a domain of its own (BENCH_DOMAIN_ID,
@@ -51,11 +51,13 @@ def main() -> int:
         print(f'  {label:14s} dt {dt:<5g} {s["steps"]:6d} steps: {pl["realtime_factor"]:6.1f}x', flush=True)
 
     tmp = tempfile.mkdtemp(prefix='bench_graph_')
-    stats_path = os.path.join(tmp, 'player_stats.json')
-    rt = GraphOptions(dt_s=0.01, mode='realtime', realtime_factor=1.0, max_steps=2000, stats_json=stats_path)
-    s, wall = run('composed', rt)
-    with open(stats_path) as f:
-        st = json.load(f)
+    realtime = []
+    for kind in ('composed', 'processes'):
+        stats_path = os.path.join(tmp, f'player_stats_{kind}.json')
+        rt = GraphOptions(dt_s=0.01, mode='realtime', realtime_factor=1.0, max_steps=2000, stats_json=stats_path)
+        run(kind, rt)
+        with open(stats_path) as f:
+            realtime.append((kind, json.load(f)))
 
     print()
     print('ev-drivetrain graph, halved UDDS (lockstep; RTF = sim s / wall s of the stepping; '
@@ -64,11 +66,12 @@ def main() -> int:
     for label, dt, steps, sim, w, rtf, rtf_all in rows:
         print(f'{label:14s} {dt:6g} {steps:7d} {sim:8.1f} {w:8.2f} {rtf:8.1f} {rtf_all:12.1f}')
     print()
-    print(f'realtime mode, composed, 100 Hz (dt 0.01 s, factor 1), {st["steps"]} steps = {st["sim_time_s"]:.1f} s sim '
-          f'in {st["wall_time_s"]:.2f} s wall:')
-    print(f'  step period mean {1e3 * st["period_mean_s"]:.3f} ms, p99 {1e3 * st["period_p99_s"]:.3f} ms; '
-          f'jitter p99 {1e3 * st["jitter_p99_s"]:.3f} ms; overruns {st["overruns"]} '
-          f'({100 * st["overrun_share"]:.2f} % of steps)')
+    for kind, st in realtime:
+        print(f'realtime mode, {kind}, 100 Hz (dt 0.01 s, factor 1), {st["steps"]} steps = {st["sim_time_s"]:.1f} s '
+              f'sim in {st["wall_time_s"]:.2f} s wall:')
+        print(f'  step period mean {1e3 * st["period_mean_s"]:.3f} ms, p99 {1e3 * st["period_p99_s"]:.3f} ms; '
+              f'jitter p99 {1e3 * st["jitter_p99_s"]:.3f} ms; overruns {st["overruns"]} '
+              f'({100 * st["overrun_share"]:.2f} % of steps)')
     return 0
 
 

@@ -140,25 +140,30 @@ def test_dds_write_only_when_an_outside_reader_is_matched(bus_ctx):
         rclpy.shutdown(context=ctx2)
 
 
-def test_without_a_bus_it_is_plain_rclpy(domains):
+@pytest.fixture
+def plain_node(domains):
+    """A node in a context of its own, without a bus."""
     import rclpy
+    domains.set(domains.next_id())
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    n = rclpy.create_node('plain', context=ctx)
+    yield n
+    n.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+def test_without_a_bus_it_is_plain_rclpy(plain_node):
     from rclpy.publisher import Publisher
     from rclpy.subscription import Subscription
     from std_msgs.msg import Header
     from ev_msgs_py import contract as C
     from ev_msgs_py import intra
-    domains.set(domains.next_id())
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    n = rclpy.create_node('plain', context=ctx)
-    try:
-        assert intra.bus_of(n) is None
-        assert isinstance(intra.publisher(n, Header, 'x', C.STEP_QOS), Publisher)
-        assert isinstance(intra.subscription(n, Header, 'x', lambda m: None, C.STEP_QOS), Subscription)
-        assert intra.subscriber_count(n, 'x') == n.count_subscribers('/x')
-    finally:
-        n.destroy_node()
-        rclpy.shutdown(context=ctx)
+    n = plain_node
+    assert intra.bus_of(n) is None
+    assert isinstance(intra.publisher(n, Header, 'x', C.STEP_QOS), Publisher)
+    assert isinstance(intra.subscription(n, Header, 'x', lambda m: None, C.STEP_QOS), Subscription)
+    assert intra.subscriber_count(n, 'x') == n.count_subscribers('/x')
 
 
 class CountingPublisher:
@@ -172,34 +177,26 @@ class CountingPublisher:
         self.sent.append((msg.status[0].level, msg.status[0].message, [(kv.key, kv.value) for kv in msg.status[0].values]))
 
 
-def test_diagnostics_are_built_only_for_a_matched_reader(domains):
-    import rclpy
+def test_diagnostics_are_built_only_for_a_matched_reader(plain_node):
     from ev_msgs_py.diagnostics import WARN, Diagnostics
-    domains.set(domains.next_id())
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    n = rclpy.create_node('diag_lazy', context=ctx)
-    try:
-        d = Diagnostics(n, stale_after_s=0)
-        d.pub = CountingPublisher(0)
-        made = []
+    n = plain_node
+    d = Diagnostics(n, stale_after_s=0)
+    d.pub = CountingPublisher(0)
+    made = []
 
-        def values():
-            made.append(1)
-            return {'x': 1.0}
-        d.warn('limit', 'a limit binds')
-        for k in range(25):                       # 2.5 s sim: periods at 0, 1 and 2 s
-            d.step(k * 100_000_000, values)
-        assert d.pub.sent == [] and made == []    # nobody listens: no status built
-        assert d.flags == {} and d.counts == {'limit': 1}
-        d.pub.readers = 1
-        d.warn('limit', 'a limit binds again')
-        for k in range(25, 35):                   # the period at 3 s
-            d.step(k * 100_000_000, values)
-        assert len(d.pub.sent) == 1 and made == [1]
-        level, text, kvs = d.pub.sent[0]
-        assert level == WARN and text == 'a limit binds again'
-        assert ('x', '1') in kvs and ('count: limit', '2') in kvs
-    finally:
-        n.destroy_node()
-        rclpy.shutdown(context=ctx)
+    def values():
+        made.append(1)
+        return {'x': 1.0}
+    d.warn('limit', 'a limit binds')
+    for k in range(25):                       # 2.5 s sim: periods at 0, 1 and 2 s
+        d.step(k * 100_000_000, values)
+    assert d.pub.sent == [] and made == []    # nobody listens: no status built
+    assert d.flags == {} and d.counts == {'limit': 1}
+    d.pub.readers = 1
+    d.warn('limit', 'a limit binds again')
+    for k in range(25, 35):                   # the period at 3 s
+        d.step(k * 100_000_000, values)
+    assert len(d.pub.sent) == 1 and made == [1]
+    level, text, kvs = d.pub.sent[0]
+    assert level == WARN and text == 'a limit binds again'
+    assert ('x', '1') in kvs and ('count: limit', '2') in kvs
