@@ -343,64 +343,25 @@ class Supervisor:
             return ''
 
 
-class ClockWatch:
-    """The graph's sim time seen from the supervising process: a ``clock`` subscriber in its own
-    context (no signal handlers), spun in a daemon thread. For progress and the interrupt message."""
+class CheckpointWatch:
+    """The graph's sim time seen from the supervising process: the end of the loss accountant's
+    checkpoint (written each sim second), read at most twice a second. For progress and the
+    interrupt message. No DDS here: a clock subscriber in this process would cost one more
+    inter-process delivery a step (0.2-0.6 ms of CPU a step measured, on the cores the nodes need)."""
 
-    def __init__(self, namespace: str):
-        self.ns = None
-        self.ctx = None
-        try:
-            import rclpy
-            from rclpy.executors import SingleThreadedExecutor
-            from rclpy.qos import QoSProfile, ReliabilityPolicy
-            from rosgraph_msgs.msg import Clock
-            from ev_msgs_py import contract as C
-            self.ctx = rclpy.Context()
-            rclpy.init(context=self.ctx)
-            ns = namespace if not namespace or namespace.startswith('/') else '/' + namespace
-            self.node = rclpy.create_node('ev_run_clock_watch', namespace=ns or None, context=self.ctx)
-            self.node.create_subscription(Clock, C.CLOCK, self._on_clock,
-                                          QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
-            self.ex = SingleThreadedExecutor(context=self.ctx)
-            self.ex.add_node(self.node)
-            self.stop = threading.Event()
-            self.thread = threading.Thread(target=self._spin, daemon=True)
-            self.thread.start()
-        except Exception:              # progress only: the run goes on without it
-            self.close()
-
-    def _on_clock(self, msg):
-        self.ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
-
-    def _spin(self):
-        try:
-            while not self.stop.is_set():
-                self.ex.spin_once(timeout_sec=0.05)
-        except Exception:
-            pass
+    def __init__(self, o: GraphOptions):
+        self.o = o
+        self.read_at = 0.0
+        self.last: float | None = None
 
     @property
     def sim_s(self) -> float | None:
-        return None if self.ns is None else self.ns / 1e9
-
-    def close(self):
-        """Stop the spin thread first, then the executor, node and context (in that order: a
-        context shut down under a spinning executor aborts the process)."""
-        ctx, self.ctx = self.ctx, None
-        if ctx is None:
-            return
-        if getattr(self, 'thread', None) is not None:
-            self.stop.set()
-            self.thread.join(timeout=2.0)
-        for step in (lambda: self.ex.shutdown(), lambda: self.node.destroy_node()):
-            try:
-                step()
-            except Exception:
-                pass
-        if ctx.ok():
-            import rclpy
-            rclpy.shutdown(context=ctx)
+        now = time.monotonic()
+        if now - self.read_at >= 0.5:
+            self.read_at = now
+            t = _checkpoint_sim_s(self.o)
+            self.last = t if t is not None else self.last
+        return self.last
 
 
 def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
@@ -417,14 +378,10 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
     sup = Supervisor()
     bar = Progress(progress)
     t0 = time.monotonic()
-    watch = None
+    watch = CheckpointWatch(o)
     with SignalFlag() as flag:
         try:
             specs = graph_spec(o)
-            watch = ClockWatch(o.namespace)
-            extra = specs[0].params.get('extra_subscribers')
-            if extra and 'clock' in extra and watch.ctx is not None:
-                extra.append('clock')       # the watch's own clock subscriber does not count
             for spec in specs:
                 if flag.signum:
                     break
@@ -435,7 +392,7 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
             respawns = 0
             while True:
                 if flag.signum is not None:
-                    raise Interrupted(flag.signum, watch.sim_s if watch.sim_s is not None else _checkpoint_sim_s(o))
+                    raise Interrupted(flag.signum, _checkpoint_sim_s(o))
                 ended = [(s, p, log) for s, p, log in sup.children if p.poll() is not None]
                 for s, p, log in ended:
                     if s.name.startswith('motor_') and s.name not in survived:
@@ -460,10 +417,11 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
                     break
                 if timeout_s is not None and time.monotonic() - t0 > timeout_s:
                     raise TimeoutError(f'the graph did not finish within {timeout_s} s')
-                if watch.sim_s is not None:
+                sim_s = watch.sim_s if bar.enabled else None
+                if sim_s is not None:
                     total_s = total_s or _cycle_length_s(o)
                     if total_s:
-                        bar.show(watch.sim_s, total_s)
+                        bar.show(sim_s, total_s)
                 time.sleep(0.05)    # supervision poll of child processes (not a synchronisation)
             with open(o.summary_json) as f:
                 summary = json.load(f)
@@ -477,16 +435,14 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
             return summary
         finally:
             sup.stop()
-            if watch is not None:
-                watch.close()
             bar.done()
 
 
 def _checkpoint_sim_s(o: GraphOptions) -> float | None:
-    """Sim time of the accountant's last checkpoint (each sim second): the interrupt message's
-    fallback when the clock watch has not heard the clock (discovery is slow on a loaded host)."""
+    """Sim time of the accountant's last checkpoint (each sim second), None before the first."""
+    path = o.extra.get('loss_accountant', {}).get('checkpoint_json') or o.summary_json + '.checkpoint.json'
     try:
-        with open(o.summary_json + '.checkpoint.json') as f:
+        with open(path) as f:
             return json.load(f)['last_end_ns'] / 1e9
     except (OSError, ValueError, KeyError, TypeError):
         return None
