@@ -377,7 +377,7 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
     env = child_env(network, env_extra)
     sup = Supervisor()
     bar = Progress(progress)
-    t0 = time.monotonic()
+    t0, t_wall0 = time.monotonic(), time.time()
     watch = CheckpointWatch(o)
     with SignalFlag() as flag:
         try:
@@ -392,7 +392,8 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
             respawns = 0
             while True:
                 if flag.signum is not None:
-                    raise Interrupted(flag.signum, _checkpoint_sim_s(o))
+                    sup.stop()      # the accountant writes its partial summary on the way out
+                    raise Interrupted(flag.signum, _recorded_sim_s(o, since=t_wall0))
                 ended = [(s, p, log) for s, p, log in sup.children if p.poll() is not None]
                 for s, p, log in ended:
                     if s.name.startswith('motor_') and s.name not in survived:
@@ -436,6 +437,18 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
         finally:
             sup.stop()
             bar.done()
+
+
+def _recorded_sim_s(o: GraphOptions, since: float) -> float | None:
+    """Where the record of an interrupted run ends: the accountant's partial summary (if written
+    after ``since``, a time.time()), else its last checkpoint."""
+    try:
+        if os.path.getmtime(o.summary_json) < since:
+            raise OSError('an older summary')
+        with open(o.summary_json) as f:
+            return float(json.load(f)['sim_end_s'])
+    except (OSError, ValueError, KeyError, TypeError):
+        return _checkpoint_sim_s(o)
 
 
 def _checkpoint_sim_s(o: GraphOptions) -> float | None:
