@@ -392,8 +392,8 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
             respawns = 0
             while True:
                 if flag.signum is not None:
-                    sup.stop()      # the accountant writes its partial summary on the way out
-                    raise Interrupted(flag.signum, _recorded_sim_s(o, since=t_wall0))
+                    sup.stop()      # the player and the accountant write their files on the way out
+                    raise Interrupted(flag.signum, _interrupted_sim_s(o, since=t_wall0))
                 ended = [(s, p, log) for s, p, log in sup.children if p.poll() is not None]
                 for s, p, log in ended:
                     if s.name.startswith('motor_') and s.name not in survived:
@@ -439,16 +439,18 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
             bar.done()
 
 
-def _recorded_sim_s(o: GraphOptions, since: float) -> float | None:
-    """Where the record of an interrupted run ends: the accountant's partial summary (if written
-    after ``since``, a time.time()), else its last checkpoint."""
-    try:
-        if os.path.getmtime(o.summary_json) < since:
-            raise OSError('an older summary')
-        with open(o.summary_json) as f:
-            return float(json.load(f)['sim_end_s'])
-    except (OSError, ValueError, KeyError, TypeError):
-        return _checkpoint_sim_s(o)
+def _interrupted_sim_s(o: GraphOptions, since: float) -> float | None:
+    """The sim time an interrupted --processes run had reached: the step the player was playing
+    (its stats file, written on the way out), else where the accountant's record ends (partial
+    summary, then checkpoint). Files older than ``since`` (a time.time()) are from another run."""
+    for path, key in ((o.stats_json, 'sim_time_s'), (o.summary_json, 'sim_end_s')):
+        try:
+            if os.path.getmtime(path) >= since:
+                with open(path) as f:
+                    return float(json.load(f)[key])
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
+    return _checkpoint_sim_s(o)
 
 
 def _checkpoint_sim_s(o: GraphOptions) -> float | None:

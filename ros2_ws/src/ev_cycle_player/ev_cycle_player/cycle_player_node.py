@@ -207,6 +207,13 @@ class CyclePlayer(Node):
         if self.done_future.done():
             from rclpy.duration import Duration
             self.pub_event.wait_for_all_acked(Duration(seconds=2.0))
+        elif self.started and self.stats_json:
+            # stopped before the end (Ctrl-C, SIGTERM): say how far the cycle got
+            stats = {'steps': self.total_steps, 'mode': self.mode, 'interrupted': True,
+                     'sim_time_s': self.k * self.dt_s, 'steps_completed': self.completed + 1,
+                     'wall_time_s': time.monotonic() - self.t_run}
+            with open(self.stats_json, 'w') as f:
+                json.dump(stats, f, indent=2)
 
     def diag_values(self) -> dict:
         wall = time.monotonic() - self.t_run
