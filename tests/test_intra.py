@@ -111,9 +111,11 @@ def test_dds_write_only_when_an_outside_reader_is_matched(bus_ctx):
     intra.subscription(b, Header, 'observed', lambda m: inner.append(int(m.frame_id)), C.STEP_QOS)
     assert intra.subscriber_count(a, 'observed') == 1        # in-process only: no DDS endpoint
     assert a.count_subscribers('/observed') == 0
-    for k in range(50):                                      # nobody outside: no DDS write at all
+    depth = C.STEP_QOS.depth
+    for k in range(depth + 50):          # nobody outside: the first `depth` go to the DDS history only
         pub.publish(header(k))
-    assert spin_until(ex, lambda: len(inner) == 50)
+    assert pub.keep == 0
+    assert spin_until(ex, lambda: len(inner) == depth + 50)
 
     ctx2 = rclpy.Context()                                   # an outside reader (ev echo, a recorder)
     rclpy.init(context=ctx2)
@@ -123,16 +125,21 @@ def test_dds_write_only_when_an_outside_reader_is_matched(bus_ctx):
     outer = []
     outer_node.create_subscription(Header, 'observed', lambda m: outer.append(int(m.frame_id)), C.STEP_QOS)
     try:
-        assert spin_until(ex, lambda: pub.dds.get_subscription_count() == 1)
+        assert spin_until(ex, lambda: pub.outside == 1)   # its matched event, delivered by the executor
+        assert pub.dds.get_subscription_count() == 1
         assert pub.get_subscription_count() == 2 and intra.subscriber_count(a, 'observed') == 2
-        for k in range(50, 150):
+        # transient local: the late reader gets the start of the run from the writer's history
+        assert spin_until(ex2, lambda: len(outer) == depth), len(outer)
+        assert outer == list(range(depth))
+        for k in range(depth + 50, depth + 150):
             pub.publish(header(k))
-        assert spin_until(ex, lambda: len(inner) == 150)
-        assert spin_until(ex2, lambda: len(outer) == 100)
-        # transient local: the outside reader got what was written after it matched, none of the
-        # samples that had no outside reader (they were never written to DDS)
-        assert outer == list(range(50, 150))
-        assert inner == list(range(150))
+        assert spin_until(ex, lambda: len(inner) == depth + 150)
+        ok = spin_until(ex2, lambda: len(outer) == depth + 100)
+        assert ok, (len(outer), outer[:3], outer[-3:])
+        # then every sample written after it matched; the 50 written while nobody listened after
+        # the first `depth` were never written to DDS
+        assert outer == list(range(depth)) + list(range(depth + 50, depth + 150))
+        assert inner == list(range(depth + 150))
     finally:
         ex2.remove_node(outer_node)
         outer_node.destroy_node()

@@ -12,8 +12,10 @@ about 20 us a delivery, 30 deliveries a step. With intra-process delivery on (on
   signals are served between slices). The queue has no depth limit: nothing is dropped.
 - a publisher made with :func:`publisher` also writes to DDS whenever a reader outside the bus
   is matched (ev echo, ev monitor, a recorder, ros2 topic echo, another stack), so every topic
-  stays observable; with no such reader the DDS write is skipped. A reader that joins late gets
-  the samples published after it matched (no transient-local history of the skipped ones).
+  stays observable; with no such reader the DDS write is skipped (as rclcpp does), except for
+  the first ``depth`` samples of a transient-local writer: the start of a run stays in the
+  writer's history, so a recorder or viewer that matches shortly after the start still gets the
+  run from its first step. A reader that joins later gets the samples written after it matched.
 - the in-process subscriptions are not DDS endpoints: graph introspection (``ev topics -v``,
   ``ros2 topic info``) lists the graph's publishers and outside readers only, and the nodes do
   not hear in-process topics from outside publishers. ``ev run --no-intra-process`` (or
@@ -36,16 +38,26 @@ _BUSES: dict[int, 'IntraProcess'] = {}       # id(rclpy context) -> its bus
 
 
 class IntraPublisher:
-    """A publisher's in-process half, wrapped around the rclpy publisher (the DDS half)."""
+    """A publisher's in-process half, wrapped around the rclpy publisher (the DDS half).
+    ``outside``: the DDS readers matched with it, kept by its matched events (the executor
+    delivers them between slices), so a publish asks no one."""
 
-    __slots__ = ('bus', 'dds', 'topic', 'callbacks')
+    __slots__ = ('bus', 'dds', 'topic', 'callbacks', 'outside', 'keep')
 
-    def __init__(self, bus: 'IntraProcess', dds, topic: str):
-        self.bus, self.dds, self.topic = bus, dds, topic
+    def __init__(self, bus: 'IntraProcess', topic: str, keep: int = 0):
+        self.bus, self.dds, self.topic = bus, None, topic
         self.callbacks = bus.subs.setdefault(topic, [])     # shared with later subscriptions
+        self.outside = 0
+        self.keep = keep            # first samples written to DDS whoever listens (history)
+
+    def on_matched(self, info) -> None:
+        self.outside = info.current_count
 
     def publish(self, msg) -> None:
-        if self.dds.get_subscription_count():               # a reader outside the bus
+        if self.keep:                   # the start of the run, in the writer's history
+            self.keep -= 1
+            self.dds.publish(msg)
+        elif self.outside:              # a reader outside the bus
             self.dds.publish(msg)
         if self.callbacks:
             bus = self.bus
@@ -56,7 +68,7 @@ class IntraPublisher:
 
     def get_subscription_count(self) -> int:
         """Matched readers: in-process subscriptions plus DDS readers."""
-        return len(self.callbacks) + self.dds.get_subscription_count()
+        return len(self.callbacks) + self.outside
 
     @property
     def topic_name(self) -> str:
@@ -139,11 +151,14 @@ def bus_of(node) -> IntraProcess | None:
 
 def publisher(node, msg_type, topic: str, qos):
     """``node.create_publisher``, with in-process delivery when the node's context has a bus."""
-    dds = node.create_publisher(msg_type, topic, qos)
     bus = bus_of(node)
     if bus is None:
-        return dds
-    p = IntraPublisher(bus, dds, node.resolve_topic_name(topic))
+        return node.create_publisher(msg_type, topic, qos)
+    from rclpy.event_handler import PublisherEventCallbacks
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy
+    latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL and qos.history == HistoryPolicy.KEEP_LAST
+    p = IntraPublisher(bus, node.resolve_topic_name(topic), keep=qos.depth if latched else 0)
+    p.dds = node.create_publisher(msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=p.on_matched))
     bus.pubs.append(p)
     return p
 
@@ -165,5 +180,5 @@ def subscriber_count(node, topic: str) -> int:
     if bus is None:
         return node.count_subscribers(name)
     pubs = [p for p in bus.pubs if p.topic == name]
-    dds = pubs[0].dds.get_subscription_count() if pubs else node.count_subscribers(name)
+    dds = pubs[0].outside if pubs else node.count_subscribers(name)
     return bus.subscriber_count(name) + dds
