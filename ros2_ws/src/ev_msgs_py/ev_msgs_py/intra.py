@@ -39,25 +39,28 @@ _BUSES: dict[int, 'IntraProcess'] = {}       # id(rclpy context) -> its bus
 
 class IntraPublisher:
     """A publisher's in-process half, wrapped around the rclpy publisher (the DDS half).
-    ``outside``: the DDS readers matched with it, kept by its matched events (the executor
-    delivers them between slices), so a publish asks no one."""
 
-    __slots__ = ('bus', 'dds', 'topic', 'callbacks', 'outside', 'keep')
+    Whether a DDS reader is matched is asked at each publish (0.7 us). A count kept from the
+    writer's matched events was tried: in one test run it stayed 0 for two of four motor
+    writers whose reader (ev monitor) was there before the graph started, so it is not used."""
 
-    def __init__(self, bus: 'IntraProcess', topic: str, keep: int = 0):
-        self.bus, self.dds, self.topic = bus, None, topic
+    __slots__ = ('bus', 'dds', 'topic', 'callbacks', 'keep')
+
+    def __init__(self, bus: 'IntraProcess', dds, topic: str, keep: int = 0):
+        self.bus, self.dds, self.topic = bus, dds, topic
         self.callbacks = bus.subs.setdefault(topic, [])     # shared with later subscriptions
-        self.outside = 0
         self.keep = keep            # first samples written to DDS whoever listens (history)
 
-    def on_matched(self, info) -> None:
-        self.outside = info.current_count
+    @property
+    def outside(self) -> int:
+        """DDS readers matched with this writer (readers outside the bus)."""
+        return self.dds.get_subscription_count()
 
     def publish(self, msg) -> None:
         if self.keep:                   # the start of the run, in the writer's history
             self.keep -= 1
             self.dds.publish(msg)
-        elif self.outside:              # a reader outside the bus
+        elif self.dds.get_subscription_count():     # a reader outside the bus
             self.dds.publish(msg)
         if self.callbacks:
             bus = self.bus
@@ -154,11 +157,10 @@ def publisher(node, msg_type, topic: str, qos):
     bus = bus_of(node)
     if bus is None:
         return node.create_publisher(msg_type, topic, qos)
-    from rclpy.event_handler import PublisherEventCallbacks
     from rclpy.qos import DurabilityPolicy, HistoryPolicy
     latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL and qos.history == HistoryPolicy.KEEP_LAST
-    p = IntraPublisher(bus, node.resolve_topic_name(topic), keep=qos.depth if latched else 0)
-    p.dds = node.create_publisher(msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=p.on_matched))
+    p = IntraPublisher(bus, node.create_publisher(msg_type, topic, qos), node.resolve_topic_name(topic),
+                       keep=qos.depth if latched else 0)
     bus.pubs.append(p)
     return p
 
