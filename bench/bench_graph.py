@@ -75,8 +75,8 @@ def main() -> int:
     for label, dt, steps, sim, w, rtf, rtf_all, cpu in rows:
         print(f'{label:14s} {dt:6g} {steps:7d} {sim:8.1f} {w:8.2f} {rtf:8.1f} {rtf_all:12.1f} {cpu:7.2f} '
               f'{1e3 * cpu / steps:12.3f}')
-    print('(CPU s: all processes of the run, start-up included; CPU time does not grow when the machine is '
-          'shared, wall time does)')
+    print('(CPU s: all processes of the run, start-up included. On a shared VM both wall and CPU time per step '
+          'vary by about 30 % from run to run; the ratios between rows are steadier)')
     print()
     for kind, st in realtime:
         print(f'realtime mode, {kind}, 100 Hz (dt 0.01 s, factor 1), {st["steps"]} steps = {st["sim_time_s"]:.1f} s '
