@@ -58,6 +58,8 @@ class LossAccountantNode(Node):
         self.missing_after_s = 2.0        # ... this many wall seconds overdue will not come
         self.unheard_after_s = 30.0       # (for a motor not heard from since start: discovery can be slow)
         self.heard: set[str] = set()      # motors whose states this process has received
+        self.t_start = time.monotonic()   # (a resumed accountant is patient for unheard_after_s:
+                                          # its readers get the writers' history and repairs late)
         self.vcu_wall: dict[int, float] = {}
         self.meta = {k: self.declare_parameter(k, '', ParameterDescriptor(description=f'{k} label for the summary', **ro)).value
                      for k in ('cycle', 'strategy', 'front', 'rear')}
@@ -148,7 +150,9 @@ class LossAccountantNode(Node):
         two wall seconds have passed will not come (the plant went on without that motor): the
         motor counts as failed for that step. (Both conditions: a late-joining accountant gets
         each writer's history in a burst, so step order across topics says nothing then; and 30 s
-        for a motor this process has not heard from yet, whose writer it may not have matched.)"""
+        for a motor this process has not heard from yet, whose writer it may not have matched, and
+        for every motor during the first 30 s of a resumed accountant, whose readers may get a
+        sample only at the writer's next repair.)"""
         while self.vcu:
             ns = min(self.vcu)
             vcu = self.vcu[ns]
@@ -157,7 +161,8 @@ class LossAccountantNode(Node):
             missing = [w for w, a in zip(C.WHEELS, avail) if a and w not in states]
             if missing:
                 horizon = ns + self.missing_after_steps * int(round(vcu['step_s'] * X.NS))
-                wait_s = self.missing_after_s if self.heard.issuperset(missing) else self.unheard_after_s
+                settled = not self.resume or time.monotonic() - self.t_start > self.unheard_after_s
+                wait_s = self.missing_after_s if settled and self.heard.issuperset(missing) else self.unheard_after_s
                 if max(self.vcu) < horizon or time.monotonic() - self.vcu_wall[ns] < wait_s:
                     break
             self.add_step(ns, vcu, states, avail, missing)
