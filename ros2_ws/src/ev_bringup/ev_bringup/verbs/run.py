@@ -138,7 +138,7 @@ def main(args) -> int:
         return 0
     pl = summary.get('player', {})
     print(f"{args.cycle} x {args.speed_scale:g}, dt {args.dt:g} s, front {args.front}, rear {args.rear}, "
-          f"{args.strategy}, {'processes' if args.processes else 'composed'} {args.mode}: "
+          f"{args.strategy}, {'processes' if args.processes else 'composed' if args.intra_process else 'composed (DDS delivery)'} {args.mode}: "
           f"{summary['duration_s']:.1f} s sim in {pl.get('wall_time_s', float('nan')):.2f} s wall "
           f"({pl.get('realtime_factor', float('nan')):.0f}x)")
     print(f"speed tracking: RMS {summary['tracking_rms_error_mps']:.4f} m/s, max {summary['tracking_max_error_mps']:.4f} m/s")
