@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))     # ev_test_support for the test files
 VENV = Path(sys.executable).parent.parent
 LOOPBACK = {'ROS_LOCALHOST_ONLY': '1', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
             'AMENT_PREFIX_PATH': str(VENV)}

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from ev_test_support import wait_for
 import yaml
 
 VENV = Path(sys.executable).parent.parent
@@ -272,15 +273,6 @@ def test_standalone_bag_record_stops_at_cycle_end(domains, tmp_path):
 
 
 # ---------------------------------------------------------------------------------- interrupts
-def wait_for(pred, timeout_s, what):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.05)
-    pytest.fail(f'timed out after {timeout_s} s waiting for {what}')
-
-
 class SimClock:
     """The graph's sim time, from a `clock` subscriber of this process in the test's domain."""
 

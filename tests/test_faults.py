@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ev_test_support import wait_for
 
 VENV = Path(sys.executable).parent.parent
 EV = str(VENV / 'bin' / 'ev')
@@ -44,17 +45,6 @@ def csv_rows(path):
     if not rows:
         return None, []
     return rows[0], [r for r in rows[1:] if len(r) == len(rows[0])]
-
-
-def wait_until(pred, timeout_s, what, proc=None):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return
-        if proc is not None and proc.poll() is not None:
-            pytest.fail(f'ev run ended ({proc.returncode}) before {what}: {proc.stderr.read()[-2000:]}')
-        time.sleep(0.05)
-    pytest.fail(f'timed out after {timeout_s} s waiting for {what}')
 
 
 def sim_time_in_csv(path) -> float:
@@ -95,7 +85,7 @@ def motor_killed(tmp_path_factory, domains):
     p = ev_run(domains.set(domains.next_id()), '--processes', '--max-steps', str(steps),
                '--timeseries-csv', str(tmp / 'ts.csv'), '-p', 'vehicle_sim:motor_timeout_s:=0.3')
     try:
-        wait_until(lambda: sim_time_in_csv(tmp / 'ts.csv') >= kill_after_s, 200, f'sim time {kill_after_s} s', p)
+        wait_for(lambda: sim_time_in_csv(tmp / 'ts.csv') >= kill_after_s, 200, f'sim time {kill_after_s} s', p)
         t_kill = sim_time_in_csv(tmp / 'ts.csv')
         os.kill(child_pid(p.pid, 'motor_rl'), signal.SIGKILL)
         summary, err = finish(p)
@@ -178,7 +168,7 @@ def test_sigkilled_accountant_loses_at_most_a_second_and_resumes(tmp_path, domai
         def at(sim_s):
             ex.spin_once(timeout_sec=0.05)
             return latest['ns'] >= sim_s * 1e9
-        wait_until(lambda: at(40.0), 200, 'sim time 40 s', p)
+        wait_for(lambda: at(40.0), 200, 'sim time 40 s', p)
         os.kill(child_pid(p.pid, 'loss_accountant'), signal.SIGKILL)
         t_kill = latest['ns'] / 1e9
         with open(ckpt) as f:
@@ -242,7 +232,7 @@ def test_a_signal_to_ev_run_stops_everything_within_5_s_and_keeps_the_results(tm
             '--timeseries-csv', str(ts_path)] + (['--processes'] if processes else [])
     p = ev_run(domains.set(domains.next_id()), *args)
     try:
-        wait_until(lambda: sim_time_in_csv(ts_path) >= 5.0, 200, 'sim time 5 s', p)
+        wait_for(lambda: sim_time_in_csv(ts_path) >= 5.0, 200, 'sim time 5 s', p)
         t0 = time.monotonic()
         p.send_signal(sig)
         p.wait(timeout=10)

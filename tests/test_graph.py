@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ev_test_support import wait_for
 
 VENV = Path(sys.executable).parent.parent
 EV = str(VENV / 'bin' / 'ev')
@@ -89,16 +90,6 @@ def within_driver_tolerance(t, v, v_ref, tol_v=MPH_2, tol_t=TOL_S):
         j = np.clip(np.arange(len(t)) + s, 0, len(t) - 1)
         ok |= (np.abs(t[j] - t) <= tol_t + 1e-9) & (np.abs(v_ref[j] - v) <= tol_v)
     return ok
-
-
-def wait_for(pred, timeout_s, what):
-    """Poll ``pred`` (graph discovery) until true; fail after ``timeout_s``."""
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.1)
-    pytest.fail(f'timed out after {timeout_s} s waiting for {what}')
 
 
 def stop_with_sigint(p: subprocess.Popen, within_s=5.0):

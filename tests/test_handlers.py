@@ -192,7 +192,7 @@ def test_motor_sim_ignores_any_garbage_and_answers_the_valid_steps_unchanged(ctx
     assert joints == clean_joints
     assert states == clean_states
     n_bad = sum(1 for g in garbage.values() for topic, _ in g if topic != 'command_late')
-    rejected = sum(v for k, v in counts.items() if k.startswith('rejected'))
+    rejected = rejections(counts)
     assert rejected == n_bad, counts
 
 
@@ -274,7 +274,7 @@ def test_vcu_ignores_any_garbage_and_commands_the_valid_steps_unchanged(ctx, dat
     assert cmds == clean[0]
     assert repr(status) == repr(clean[1])          # repr: beta may be NaN
     n_bad = sum(len(g) for g in garbage.values())
-    assert sum(v for k, v in counts.items() if k.startswith('rejected')) == n_bad, counts
+    assert rejections(counts) == n_bad, counts
 
 
 def test_vcu_marks_a_silent_motor_failed_after_the_set_number_of_steps(ctx):
@@ -375,8 +375,7 @@ def plant_run(ctx, name, steps, garbage=None):
             subs['status'](status(k))
             for i, w in enumerate(('fl', 'fr', 'rl', 'rr')):
                 subs[f'motors/{w}/joint_state'](motor_joint(k, w, 10.0 + i))
-            for i, w in enumerate(('fl', 'fr', 'rl', 'rr')):
-                subs[f'motors/{w}/state'](motor_state(k, w, 10.0 + i))
+            send_motor_states(subs, k)
         return (by_stamp(recs['pub_joints'].msgs, 'velocity'), by_stamp(recs['pub_battery'].msgs, 'voltage'),
                 dict(node.diag.counts))
     finally:
@@ -390,7 +389,7 @@ def test_plant_ignores_any_garbage_and_integrates_the_valid_steps_unchanged(ctx,
         ctx, data, 'plant', plant_run, garbage_for_plant, steps, 2)
     assert joints == clean[0] and battery == clean[1]
     assert len(battery) == steps
-    assert sum(v for k, v in counts.items() if k.startswith('rejected')) == in_window(garbage), counts
+    assert rejections(counts) == in_window(garbage), counts
 
 
 def accountant_run(ctx, name, steps, garbage=None):
@@ -401,8 +400,7 @@ def accountant_run(ctx, name, steps, garbage=None):
             for topic, msg in (garbage or {}).get(k, []):
                 subs[topic](msg)
             subs['status'](status(k, beta=math.nan if k == 1 else 0.4))     # NaN beta is legal
-            for i, w in enumerate(('fl', 'fr', 'rl', 'rr')):
-                subs[f'motors/{w}/state'](motor_state(k, w, 10.0 + i))
+            send_motor_states(subs, k)
         return repr(node.core.energy_j), node.core.steps, dict(node.diag.counts)
     finally:
         node.destroy_node()
@@ -416,7 +414,18 @@ def test_accountant_ignores_any_garbage_and_counts_the_valid_steps_unchanged(ctx
     clean, (energy, n, counts), garbage = clean_and_garbage_runs(
         ctx, data, 'acc', accountant_run, for_accountant, steps, 2)
     assert (energy, n) == clean[:2] and n == steps
-    assert sum(v for k, v in counts.items() if k.startswith('rejected')) == in_window(garbage), counts
+    assert rejections(counts) == in_window(garbage), counts
+
+
+def send_motor_states(subs, k):
+    """Step k's four motor states (loss reports) into a node's subscriptions."""
+    for i, w in enumerate(('fl', 'fr', 'rl', 'rr')):
+        subs[f'motors/{w}/state'](motor_state(k, w, 10.0 + i))
+
+
+def rejections(counts) -> int:
+    """Messages a node reported as rejected (its diagnostics counters), over all topics."""
+    return sum(v for k, v in counts.items() if k.startswith('rejected'))
 
 
 def in_window(garbage) -> int:
@@ -464,4 +473,4 @@ def test_player_steps_only_on_the_valid_end_of_each_step(ctx, data):
     clean, (refs, done, counts), garbage = clean_and_garbage_runs(
         ctx, data, 'player', player_run, garbage_for_player, steps, 0)
     assert refs == clean[0] and len(refs) == steps and done is True
-    assert sum(v for k, v in counts.items() if k.startswith('rejected')) == sum(len(g) for g in garbage.values())
+    assert rejections(counts) == sum(len(g) for g in garbage.values())

@@ -17,22 +17,13 @@ import time
 from pathlib import Path
 
 import pytest
+from ev_test_support import wait_for
 import yaml
 
 VENV = Path(sys.executable).parent.parent
 EV = str(VENV / 'bin' / 'ev')
 NS = '/live'
 LOCKSTEP_STEPS = 3000
-
-
-def wait_for(pred, timeout_s, what, poll_s=0.1):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        got = pred()
-        if got:
-            return got
-        time.sleep(poll_s)
-    pytest.fail(f'timed out after {timeout_s} s waiting for {what}')
 
 
 def ev(env, *args, timeout=60) -> subprocess.CompletedProcess:
