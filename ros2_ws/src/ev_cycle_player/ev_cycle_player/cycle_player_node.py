@@ -190,9 +190,7 @@ class CyclePlayer(Node):
                          jitter_p99_s=float(np.percentile(np.abs(p - target), 99)) if target else None,
                          overruns=self.overruns, overrun_share=self.overruns / max(len(p), 1))
         self.stats = stats
-        if self.stats_json:
-            with open(self.stats_json, 'w') as f:
-                json.dump(stats, f, indent=2)
+        self.write_stats(stats)
         self.pub_event.publish(X.event(self.stamp(self.total_steps), 'cycle_end'))
         self.get_logger().info(f'cycle done: {sim:.1f} s sim in {wall:.2f} s wall ({stats["realtime_factor"]:.0f}x)')
         for t in (self.guard, getattr(self, 'rt_timer', None)):
@@ -207,11 +205,14 @@ class CyclePlayer(Node):
         if self.done_future.done():
             from rclpy.duration import Duration
             self.pub_event.wait_for_all_acked(Duration(seconds=2.0))
-        elif self.started and self.stats_json:
+        elif self.started:
             # stopped before the end (Ctrl-C, SIGTERM): say how far the cycle got
-            stats = {'steps': self.total_steps, 'mode': self.mode, 'interrupted': True,
-                     'sim_time_s': self.k * self.dt_s, 'steps_completed': self.completed + 1,
-                     'wall_time_s': time.monotonic() - self.t_run}
+            self.write_stats({'steps': self.total_steps, 'mode': self.mode, 'interrupted': True,
+                              'sim_time_s': self.k * self.dt_s, 'steps_completed': self.completed + 1,
+                              'wall_time_s': time.monotonic() - self.t_run})
+
+    def write_stats(self, stats: dict):
+        if self.stats_json:
             with open(self.stats_json, 'w') as f:
                 json.dump(stats, f, indent=2)
 

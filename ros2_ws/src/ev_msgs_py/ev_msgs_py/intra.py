@@ -92,14 +92,6 @@ class IntraSubscription:
     def topic_name(self) -> str:
         return self.topic
 
-    def get_publisher_count(self) -> int:
-        return sum(1 for p in self.bus.pubs if p.topic == self.topic)
-
-    def destroy(self) -> None:
-        cbs = self.bus.subs.get(self.topic, [])
-        if self.callback in cbs:
-            cbs.remove(self.callback)
-
 
 class IntraProcess:
     """The bus of one rclpy context. ``schedule(fn)`` must run ``fn`` later from the executor
@@ -133,8 +125,6 @@ class IntraProcess:
             else:
                 self.scheduled = False
 
-    def subscriber_count(self, topic: str) -> int:
-        return len(self.subs.get(topic, ()))
 
 
 def enable(context, schedule: Callable[[Callable], object], **kwargs) -> IntraProcess:
@@ -183,4 +173,4 @@ def subscriber_count(node, topic: str) -> int:
         return node.count_subscribers(name)
     pubs = [p for p in bus.pubs if p.topic == name]
     dds = pubs[0].outside if pubs else node.count_subscribers(name)
-    return bus.subscriber_count(name) + dds
+    return len(bus.subs.get(name, ())) + dds
