@@ -432,6 +432,17 @@ def test_dashboard_renders_known_messages_offline():
     assert s['total_loss_kj'] == 12.345
     assert any('beta  0.250' in ln for ln in text) and any('error +0.0100 m/s' in ln for ln in text)
     assert 'diagnostics  no diagnostics yet' in text
+    # a row stays parseable whatever its numbers: a large loss next to 100 %, and a negative
+    # efficiency as a bag recorded before the 0-when-nothing-is-recovered rule may carry
+    for eff, loss_w, want in ((1.0, 12345.6, '100.0 %'), (-1.058, 58.6, '-105.8 %')):
+        vals.update(torque_nm=-1.0, pmsm_copper_w=loss_w, pmsm_iron_w=0.0, pmsm_friction_w=0.0,
+                    inverter_conduction_w=0.0, inverter_dead_time_w=0.0, inverter_switching_w=0.0,
+                    efficiency=eff)
+        dash.ingest('motor_rr', [labelled(ns, C.MOTOR_FIELDS, [vals[k] for k in C.MOTOR_FIELDS])])
+        rows = [MOTOR_ROW.match(ln) for ln in dash.lines(5.0)]
+        rr = [m for m in rows if m and m.group(1) == 'rr']
+        assert len(rr) == 1 and float(rr[0].group(6)) == loss_w and rr[0].group(7) == want, dash.lines(5.0)
+        assert len([m for m in rows if m]) == 4
     st = [DiagnosticStatus(level=DiagnosticStatus.OK, name='/car/motor_fl', message='ok'),
           DiagnosticStatus(level=DiagnosticStatus.WARN, name='/car/vcu', message='torque limit binding')]
     dash.ingest('diagnostics', [DiagnosticArray(status=[x]) for x in st])

@@ -170,7 +170,9 @@ class MotorSim:
         out = t * w
         loss = sum(comp.values())
         dc = out + loss
-        eff = (out / dc if out > 0 else (dc / out if out < 0 else 0.0)) if dc != 0 else 0.0
+        # motoring: shaft out / DC in; generating: DC out / shaft in. Regenerating less than the
+        # losses (dc >= 0 while out < 0) recovers nothing: 0, never a negative or > 1 ratio.
+        eff = out / dc if out > 0.0 else (dc / out if out < 0.0 and dc < 0.0 else 0.0)
         lim = float(self.drive.torque_limit_nm(w)) if w > 0 else self.drive.motor.max_torque_nm
         return {'torque_command_nm': self.command, 'torque_nm': t, 'speed_radps': w, 'torque_limit_nm': lim,
                 **{kw: comp[k] for k, kw in _DRIVE_W}, 'output_w': out, 'dc_power_w': dc,

@@ -203,3 +203,33 @@ def test_float_inputs_take_the_math_path_with_the_same_numbers(drive, vehicle, b
         assert bat.current_a(battery, float(p[k])) == pytest.approx(float(i_vec[k]), rel=1e-14, abs=1e-300)
     with pytest.raises(bat.BatteryOverloadError):
         bat.current_a(battery, 1e9)
+
+
+def test_reported_efficiency_is_a_ratio_in_0_1_including_weak_regeneration(motor, inverter):
+    """motors/<w>/state efficiency: shaft/DC while motoring, DC/shaft while generating, and 0 where
+    braking recovers less than the losses (the drive then draws from the battery on both sides).
+    A light regenerative torque at speed is that case: -1 N m at 28.6 rad/s (a CI run showed
+    -105.8 % there before)."""
+    from ev_core.closed_loop import MotorSim
+    sim = MotorSim(motor, inverter, time_constant_s=0.0)
+    w_max = motor.max_speed_radps
+    seen = {'motoring': 0, 'generating': 0, 'nothing recovered': 0}
+    for t in np.linspace(-motor.max_torque_nm, motor.max_torque_nm, 81):
+        for w in np.linspace(0.0, w_max, 41):
+            sim.respond(float(t), float(w), 0.1)
+            st = sim.losses(float(w), float(w), 0.1)
+            out, dc, eff = st['output_w'], st['dc_power_w'], st['efficiency']
+            assert 0.0 <= eff <= 1.0, (t, w, st)
+            if out > 0:
+                assert eff == pytest.approx(out / dc, rel=1e-15)
+                seen['motoring'] += 1
+            elif out < 0 and dc < 0:
+                assert eff == pytest.approx(dc / out, rel=1e-15)
+                seen['generating'] += 1
+            else:
+                assert eff == 0.0
+                seen['nothing recovered'] += out < 0
+    assert min(seen.values()) > 0, seen
+    sim.respond(-1.0, 28.59, 0.1)
+    st = sim.losses(28.59, 28.59, 0.1)
+    assert st['output_w'] < 0 < st['dc_power_w'] and st['efficiency'] == 0.0

@@ -162,7 +162,7 @@ class Dashboard:
 
         def row(name, torque, speed, c, loss, eff):
             return (f'{name:<5}{torque:9.2f}{speed:>9} | {c[0]:10.1f}{c[1]:10.1f}{c[2]:10.1f} | '
-                    f'{c[3]:10.1f}{c[4]:10.1f}{c[5]:10.1f} | {loss:7.1f}{eff:>8}')
+                    f'{c[3]:10.1f}{c[4]:10.1f}{c[5]:10.1f} | {loss:7.1f} {eff:>7}')
         for w in self.wheels:
             m = self._labelled(f'motor_{w}', C.MOTOR_FIELDS)
             if m is None:
