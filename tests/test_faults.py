@@ -140,6 +140,43 @@ def test_a_motor_failure_costs_energy_and_the_balance_still_closes(motor_killed)
     assert e['total_loss'] > h['energy_j']['total_loss']
 
 
+def test_realtime_motor_timeout_follows_the_step_period():
+    """ev run --mode realtime gives the plant 5 wall step periods to hear a motor, within
+    [0.5, 5] s; -p vehicle_sim:motor_timeout_s overrides it; lockstep keeps the node's 5 s."""
+    from ev_bringup.graph import GraphOptions, graph_spec
+
+    def timeout(**kw):
+        plant = next(s for s in graph_spec(GraphOptions(**kw)) if s.name == 'vehicle_sim')
+        return plant.params.get('motor_timeout_s')
+    assert timeout() is None
+    assert timeout(mode='realtime') == 0.5                                   # 10 Hz at 1x: 5 periods 0.5 s
+    assert timeout(mode='realtime', dt_s=0.5) == 2.5
+    assert timeout(mode='realtime', dt_s=2.0) == 5.0
+    assert timeout(mode='realtime', realtime_factor=10.0) == 0.5
+    assert timeout(mode='realtime', extra={'vehicle_sim': {'motor_timeout_s': 30.0}}) == 30.0
+
+
+def test_realtime_graph_keeps_up_after_a_motor_is_killed(tmp_path, domains):
+    """10x real time, --processes, rl killed at 20 s: the graph marks it failed after three
+    0.5 s timeouts and finishes the run. (With the lockstep 5 s timeout it stalled 15 s, 1500 steps
+    behind the player, and a graph more than 1000 steps behind stops.)"""
+    ts_path = tmp_path / 'ts.csv'
+    p = ev_run(domains.set(domains.next_id()), '--processes', '--mode', 'realtime', '--realtime-factor', '10',
+               '--max-steps', '1000', '--timeseries-csv', str(ts_path))
+    try:
+        wait_for(lambda: sim_time_in_csv(ts_path) >= 20.0, 200, 'sim time 20 s', p)
+        os.kill(child_pid(p.pid, 'motor_rl'), signal.SIGKILL)
+        s, err = finish(p)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert s['steps'] == 1000 and s['complete'] is True, err[-2000:]
+    rl = [f for f in s['faults'] if f['component'] == 'rl']
+    assert [f['fault'] for f in rl].count('failed') == 1, rl
+    print(f"\nrealtime 10x, rl killed at 20 s: faults {rl}")
+
+
 # ------------------------------------------------------------------------ accountant crash
 def test_sigkilled_accountant_loses_at_most_a_second_and_resumes(tmp_path, domains):
     env = domains.set(domains.next_id())

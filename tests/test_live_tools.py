@@ -416,7 +416,8 @@ def test_dashboard_renders_known_messages_offline():
         dash.ingest(f'motor_{w}', [labelled(ns, C.MOTOR_FIELDS, [vals[k] for k in C.MOTOR_FIELDS])])
     dash.ingest('battery', [battery_state(ns, 50.0, 20.0, 0.8, 60.0)])
     vcu = dict.fromkeys(C.VCU_FIELDS, 0.0)
-    vcu.update(beta=0.25, speed_mps=5.0, speed_reference_mps=5.01, tracking_error_mps=0.01)
+    vcu.update(beta=0.25, speed_mps=5.0, speed_reference_mps=5.01, tracking_error_mps=0.01, step_s=0.1,
+               **{f'{w}_available': 1.0 for w in C.WHEELS})
     dash.ingest('vcu', [labelled(ns, C.VCU_FIELDS, [vcu[k] for k in C.VCU_FIELDS])])
     dash.ingest('clock', [Clock(clock=time_msg(ns))])
     dash.ingest('summary', [summary_array(12_000_000_000, 'loss_accountant',
@@ -443,6 +444,20 @@ def test_dashboard_renders_known_messages_offline():
         rr = [m for m in rows if m and m.group(1) == 'rr']
         assert len(rr) == 1 and float(rr[0].group(6)) == loss_w and rr[0].group(7) == want, dash.lines(5.0)
         assert len([m for m in rows if m]) == 4
+    # staleness: rr's newest state 1.3 s of sim time behind the clock, the rest current; then no
+    # step message for 10 s of wall time
+    assert not any(x in ln for ln in dash.lines(5.0) for x in ('STALE', 'NO NEW DATA', 'UNAVAILABLE'))
+    dash.ingest('motor_rr', [labelled(ns - 1_300_000_000, C.MOTOR_FIELDS, [vals[k] for k in C.MOTOR_FIELDS])])
+    text = dash.lines(5.0)
+    assert [ln.split()[0] for ln in text if 'STALE' in ln] == ['rr'], text
+    assert 'STALE (last at 11.00 s)' in next(ln for ln in text if ln.startswith('rr '))
+    assert 'NO NEW DATA' not in text[0]
+    vcu.update(rr_available=0.0)          # the VCU has marked rr failed
+    dash.ingest('vcu', [labelled(ns, C.VCU_FIELDS, [vcu[k] for k in C.VCU_FIELDS])])
+    assert next(ln for ln in dash.lines(5.0) if ln.startswith('rr ')).endswith(
+        'UNAVAILABLE (VCU)  STALE (last at 11.00 s)')
+    dash.last_step_wall -= 10.0
+    assert 'NO NEW DATA FOR 10 s' in dash.lines(5.0)[0]
     st = [DiagnosticStatus(level=DiagnosticStatus.OK, name='/car/motor_fl', message='ok'),
           DiagnosticStatus(level=DiagnosticStatus.WARN, name='/car/vcu', message='torque limit binding')]
     dash.ingest('diagnostics', [DiagnosticArray(status=[x]) for x in st])

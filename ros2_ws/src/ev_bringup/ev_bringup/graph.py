@@ -114,7 +114,10 @@ def graph_spec(o: GraphOptions) -> list[NodeSpec]:
             'wheel': w, 'motor_params': o.front if w[0] == 'f' else o.rear,
             'time_constant_s': float(o.time_constant_s)}))
     motors = {'front_motor_params': o.front, 'rear_motor_params': o.rear}   # a failed drive's drag
-    specs.append(NodeSpec('ev_motor_sim', 'vehicle_sim', 'vehicle_sim', dict(motors)))
+    plant = dict(motors)
+    if o.mode == 'realtime':
+        plant['motor_timeout_s'] = realtime_motor_timeout_s(o.dt_s, o.realtime_factor)
+    specs.append(NodeSpec('ev_motor_sim', 'vehicle_sim', 'vehicle_sim', plant))
     specs.append(NodeSpec('ev_motor_sim', 'loss_accountant', 'loss_accountant', {**motors,
         'summary_json': o.summary_json, 'timeseries_csv': o.timeseries_csv,
         'cycle': o.cycle, 'strategy': o.strategy, 'front': o.front, 'rear': o.rear}))
@@ -134,6 +137,14 @@ def graph_spec(o: GraphOptions) -> list[NodeSpec]:
     for s in specs:
         s.params.update(o.extra.get(s.name, {}))
     return specs
+
+
+def realtime_motor_timeout_s(dt_s: float, factor: float) -> float:
+    """The plant's motor_timeout_s in realtime mode: 5 step periods of wall time, within
+    [0.5, 5] s. The VCU marks a silent motor failed after motor_stale_steps (3) timeouts; with the
+    lockstep default of 5 s a killed motor held a 10 Hz graph at 5x real time for 15 s, 750 steps
+    behind the player (1000 stop it)."""
+    return min(5.0, max(0.5, 5.0 * dt_s / factor))
 
 
 def ros_args(spec: NodeSpec, namespace: str) -> list[str]:

@@ -2,7 +2,10 @@
 
 Per motor torque, speed, loss by component and efficiency (motors/<w>/state); battery voltage,
 current, power and SOC (battery); cumulative energy by component (loss/summary); split ratio and
-tracking error (vcu/status); sim time (clock); each node's diagnostics (diagnostics).
+tracking error (vcu/status); sim time (clock); each node's diagnostics (diagnostics). A motor,
+battery or VCU row whose newest message is more than 1 s (or two steps) of sim time behind the clock is marked
+``STALE (last at T s)`` (a silent or failed node while the rest goes on); the header says ``NO NEW
+DATA FOR N s`` when no step message has come for 3 s (wall) before the cycle ended.
 
 The monitor only samples: step topics are subscribed best effort, volatile, keep-last 1 (a
 reliable writer never waits for it nor resends to it) and read by taking the newest message once
@@ -26,6 +29,9 @@ import time
 DESCRIPTION = 'live terminal dashboard of a running graph (motors, battery, energy, split, diagnostics)'
 
 DIAG_TOPIC = 'diagnostics'
+STALE_SIM_S = 1.0       # a step topic whose newest stamp is this far (or 2 steps) behind sim time: STALE
+STALE_WALL_S = 3.0      # no step message for this long (wall) while the cycle runs: said in the header
+STEP_KEYS = ('motor_fl', 'motor_fr', 'motor_rl', 'motor_rr', 'battery', 'vcu', 'clock')
 LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
 
@@ -63,6 +69,7 @@ class Dashboard:
         self.diag_publishers = 0
         self.rtf = None
         self._rtf_ref = None     # (wall, sim) some seconds ago
+        self.last_step_wall = None      # monotonic time of the newest step-topic message
 
     def connect(self):
         """Subscribe to each topic whose publishers are discovered (QoS matched to them)."""
@@ -93,6 +100,8 @@ class Dashboard:
             return
         self.taken += len(msgs)
         self.latest[key] = msgs[-1]
+        if key in STEP_KEYS:
+            self.last_step_wall = time.monotonic()
         if key == 'diagnostics':
             for arr in msgs:
                 for st in arr.status:
@@ -141,9 +150,13 @@ class Dashboard:
         if self.rtf is not None:
             head += f' ({self.rtf:6.1f}x real time)'
         head += f'   refresh {rate_hz:g} Hz   Ctrl-C quits'
-        out = [head]
         ev = self.latest.get('event')
-        if ev is not None and ev.frame_id == 'cycle_end':
+        ended = ev is not None and ev.frame_id == 'cycle_end'
+        quiet = None if self.last_step_wall is None else time.monotonic() - self.last_step_wall
+        if not ended and quiet is not None and quiet > STALE_WALL_S:
+            head += f'   NO NEW DATA FOR {quiet:.0f} s'
+        out = [head]
+        if ended:
             from ..introspect import stamp_s
             out.append(f'cycle ended at sim time {stamp_s(ev.stamp):.2f} s')
         elif not self.subs:
@@ -163,10 +176,12 @@ class Dashboard:
         def row(name, torque, speed, c, loss, eff):
             return (f'{name:<5}{torque:9.2f}{speed:>9} | {c[0]:10.1f}{c[1]:10.1f}{c[2]:10.1f} | '
                     f'{c[3]:10.1f}{c[4]:10.1f}{c[5]:10.1f} | {loss:7.1f} {eff:>7}')
+        vcu = self._labelled('vcu', C.VCU_FIELDS) or {}
         for w in self.wheels:
             m = self._labelled(f'motor_{w}', C.MOTOR_FIELDS)
+            failed = vcu.get(f'{w}_available', 1.0) < 0.5      # the VCU has taken it out of the split
             if m is None:
-                out.append(f'{w:<5}{"no data yet":>18}')
+                out.append(f'{w:<5}{"no data yet":>18}' + ('  UNAVAILABLE (VCU)' if failed else ''))
                 continue
             c = [m[k] for k in comps]
             loss = sum(c)
@@ -174,8 +189,9 @@ class Dashboard:
             tot['loss'] += loss
             tot['comp'] = [a + b for a, b in zip(tot['comp'], c)]
             tot['n'] += 1
-            flag = '' if m.get('available', 1.0) >= 0.5 else '  UNAVAILABLE'
+            flag = '  UNAVAILABLE' if m.get('available', 1.0) < 0.5 else ('  UNAVAILABLE (VCU)' if failed else '')
             flag += '  V-LIMIT' if m.get('voltage_limit_exceeded', 0.0) >= 0.5 else ''
+            flag += self._stale(f'motor_{w}', t)
             out.append(row(w, m['torque_nm'], f'{m["speed_radps"]:.2f}', c, loss, _pct(m['efficiency'])) + flag)
         if tot['n']:
             out.append(row('all', tot['torque'], '', tot['comp'], tot['loss'], ''))
@@ -188,14 +204,15 @@ class Dashboard:
             power = b.voltage * -b.current
             state = 'discharging' if power > 0 else ('charging: regeneration' if power < 0 else 'idle')
             out.append(f'battery  voltage {b.voltage:7.2f} V   current {b.current:8.2f} A   power {power / 1e3:8.3f} kW '
-                       f'({state})   SOC {b.percentage:.5f}')
+                       f'({state})   SOC {b.percentage:.5f}' + self._stale('battery', t))
         # split and tracking
         v = self._labelled('vcu', C.VCU_FIELDS)
         if v is None:
             out.append('split    no data yet')
         else:
             out.append(f'split    beta {v["beta"]:6.3f}   wheel torque {v["wheel_torque_nm"]:8.2f} N m   '
-                       f'motor demand {v["motor_demand_nm"]:8.2f} N m   friction brake {v["friction_brake_nm"]:7.2f} N m')
+                       f'motor demand {v["motor_demand_nm"]:8.2f} N m   friction brake {v["friction_brake_nm"]:7.2f} N m'
+                       + self._stale('vcu', t))
             out.append(f'tracking speed {v["speed_mps"]:7.3f} m/s   reference {v["speed_reference_mps"]:7.3f} m/s   '
                        f'error {v["tracking_error_mps"]:+.4f} m/s')
         out.append('')
@@ -203,6 +220,19 @@ class Dashboard:
         out.append('')
         out.extend(self._diag_lines())
         return [ln.rstrip() for ln in out]
+
+    def _stale(self, key: str, sim_now) -> str:
+        """'  STALE (last at X s)' when the newest message of a step topic is more than
+        STALE_SIM_S behind sim time (a silent or failed node while the rest goes on)."""
+        header = getattr(self.latest.get(key), 'header', None)
+        if sim_now is None or header is None:
+            return ''
+        from ..introspect import stamp_s
+        last = stamp_s(header.stamp)
+        v = self._labelled('vcu', self.C.VCU_FIELDS) or {}
+        step = v.get('step_s', 0.0)
+        limit = max(STALE_SIM_S, 2.0 * step) if math.isfinite(step) else STALE_SIM_S   # long steps lag more
+        return f'  STALE (last at {last:.2f} s)' if sim_now - last > limit else ''
 
     def _energy_lines(self) -> list[str]:
         arr = self.latest.get('summary')
