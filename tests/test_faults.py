@@ -106,18 +106,22 @@ def test_a_killed_motor_is_survived_and_recorded(motor_killed):
     failed = [f for f in s['faults'] if f['component'] == 'rl' and f['fault'] == 'failed']
     assert len(failed) == 1, s['faults']
     t_fail = failed[0]['time_s']
-    # the last step rl answered (its DC power; a silent or failed drive has none) came after the
-    # kill was sent (t_kill: the flushed CSV's end then); failed motor_stale_steps (3) steps later
-    answered = ts['time_s'][ts['rl_dc_power_w'] != 0.0]
-    t_last = answered[-1]
-    assert t_last >= motor_killed['t_kill'] - 1e-9
-    # (+1 step if its state of the last step was lost with it, +1 if the plant's timeout report
-    # of the third silent step reaches the VCU after the state that starts the next step)
-    assert t_last + 0.4 - 1e-6 <= t_fail <= t_last + 0.6 + 1e-6, (t_fail, t_last)
+    # the first step the plant went on without rl (a 'timed out' fault) came after the kill was
+    # sent (t_kill: the flushed CSV's end then; the graph may be ahead of it); three consecutive
+    # silent steps (motor_stale_steps) and rl is failed from the next step. (Not rl's DC power:
+    # it is 0 for a live motor too while the car stands, and the car stops at 125 s.)
+    silent = sorted(f['time_s'] for f in s['faults'] if f['component'] == 'rl' and f['fault'] == 'timed out')
+    t_first = silent[0]
+    assert t_first >= motor_killed['t_kill'] - 1e-9
+    assert silent[:3] == pytest.approx([t_first, t_first + 0.1, t_first + 0.2], abs=1e-6), silent
+    # (+1 step if the plant's timeout report of the third silent step reaches the VCU after the
+    # state that starts the next step)
+    assert t_first + 0.3 - 1e-6 <= t_fail <= t_first + 0.4 + 1e-6, (t_fail, silent)
+    assert np.all(ts['rl_dc_power_w'][ts['time_s'] >= t_first - 1e-9] == 0.0)
     after = ts['time_s'] >= t_fail
     assert np.all(ts['rl_available'][after] == 0.0) and np.all(ts['rl_available'][~after] == 1.0)
     assert np.all(ts['rl_torque_nm'][after] <= 0.0)            # no drive, only open-circuit drag
-    print(f"\nmotor rl killed (CSV at {motor_killed['t_kill']:.1f} s), last answer for step {t_last:.1f} s, "
+    print(f"\nmotor rl killed (CSV at {motor_killed['t_kill']:.1f} s), first silent step {t_first:.1f} s, "
           f"marked failed from step {t_fail:.1f} s")
 
 

@@ -184,6 +184,39 @@ def short(domains):
     return a, b, p, d
 
 
+@pytest.fixture(scope='module')
+def realtime(domains):
+    """Realtime runs of the short cycle: composed at 100x real time (a 1 ms tick, shorter than the
+    in-process queue takes to deliver some steps), and --processes at 10000x, far faster than the
+    graph goes, with the player holding the reference whenever the graph is 20 steps behind."""
+    from ev_bringup.graph import GraphOptions, run_composed, run_processes
+    domains.set(domains.next_id())
+    fast = run_composed(GraphOptions(max_steps=SHORT_STEPS, mode='realtime', realtime_factor=100.0),
+                        progress=False, timeout_s=180)
+    domains.set(domains.next_id())
+    held = run_processes(GraphOptions(max_steps=SHORT_STEPS, mode='realtime', realtime_factor=1e4,
+                                      extra={'cycle_player': {'max_lead_steps': 20}}), progress=False, timeout_s=300)
+    return {'fast': fast, 'held': held}
+
+
+@pytest.mark.parametrize('key', ['fast', 'held'])
+def test_realtime_runs_equal_lockstep(short, realtime, key):
+    """Realtime gives the numbers of lockstep bit for bit, however far the graph falls behind the
+    clock: every step arrives once (a realtime tick used to refill the reference the in-process
+    queue still held: the graph saw step 2 twice, never step 1, and stalled) and a graph too far
+    behind is waited for, not run past."""
+    a, r = short[0], realtime[key]
+    assert r['steps'] == SHORT_STEPS and r['complete'] is True
+    assert r['energy_j'] == a['energy_j']
+    assert r['per_motor_energy_j'] == a['per_motor_energy_j']
+    assert {k: r[k] for k in SCALARS} == {k: a[k] for k in SCALARS}
+    pl = r['player']
+    print(f"\nrealtime {key}: {pl['realtime_factor']:.0f}x achieved, overruns {pl['overruns']}, "
+          f"holds {pl['holds']} ({pl['held_s']:.3f} s)")
+    if key == 'held':
+        assert pl['holds'] > 0 and pl['held_s'] > 0.0
+
+
 def test_composed_runs_are_deterministic(short):
     a, b, _, _ = short
     assert a['steps'] == SHORT_STEPS

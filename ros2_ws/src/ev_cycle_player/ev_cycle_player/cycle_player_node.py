@@ -6,7 +6,10 @@ complete while step k+1 is being commanded (every node orders its inputs by stam
 not complete within ``step_timeout_s`` (wall) the reference is published again; nodes answer a
 repeated stamp by repeating their output, so a slow start-up cannot lose a step.
 realtime: steps follow the wall clock times ``realtime_factor``; period jitter and overruns are
-measured and reported at the end.
+measured and reported at the end. A graph that falls ``max_lead_steps`` (500) steps behind holds
+the reference until it is half way back (real time slips; ``holds`` and ``held_s`` in the stats,
+WARN on diagnostics): further behind it would reject stamps beyond its step window and lose steps off the
+topics' history.
 """
 from __future__ import annotations
 
@@ -61,6 +64,10 @@ class CyclePlayer(Node):
             description='times to play the cycle back to back', integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)], **ro)).value
         self.max_steps = self.declare_parameter('max_steps', 0, ParameterDescriptor(
             description='stop after this many steps (0: whole cycle)', integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)], **ro)).value
+        self.max_lead_steps = self.declare_parameter('max_lead_steps', C.STEP_HISTORY // 2, ParameterDescriptor(
+            description='realtime: hold the reference while the graph is this many steps behind (the '
+            'nodes accept and the step topics keep at most contract.STEP_HISTORY steps)',
+            integer_range=[IntegerRange(from_value=1, to_value=C.STEP_HISTORY - 1, step=1)], **ro)).value
         self.step_timeout_s = self.declare_parameter('step_timeout_s', 2.0, _float_desc('lockstep: re-send a step after this wall time', 0.01, 3600.0)).value
         self.start_timeout_s = self.declare_parameter('start_timeout_s', 30.0, _float_desc('wait this long for the graph', 0.0, 3600.0)).value
         self.stats_json = self.declare_parameter('stats_json', '', ParameterDescriptor(
@@ -80,6 +87,9 @@ class CyclePlayer(Node):
         self.wall_sent = 0.0
         self.periods = array('d')       # step periods (wall s): 8 bytes a step, not a float object
         self.overruns = 0
+        self.held = 0                   # realtime: times the reference was held (graph too far behind)
+        self.held_s = 0.0               # and the wall time it was held
+        self.holding_since = None
         self.completed = -1
         self.pub_clock = intra.publisher(self, Clock, C.CLOCK, C.CLOCK_QOS)
         self.pub_ref = intra.publisher(self, X.JointState, C.REFERENCE, C.STEP_QOS)
@@ -131,12 +141,17 @@ class CyclePlayer(Node):
     def send(self, k: int):
         i = k % self.steps_per_loop
         ns = self.stamp(k)
-        c = self._clock_msg.clock
-        c.sec, c.nanosec = ns // X.NS, ns % X.NS
-        self.pub_clock.publish(self._clock_msg)
+        # In-process subscribers get the published object itself (ev_msgs_py.intra), so a message
+        # is refilled only in lockstep, where step k+1 is sent after every node has had step k. A
+        # realtime tick can come before the queue has delivered the last one: a new message.
+        reuse = self.mode == 'lockstep' and k == self.k + 1
+        clock = self._clock_msg if reuse else Clock()
+        clock.clock.sec, clock.clock.nanosec = ns // X.NS, ns % X.NS
+        self.pub_clock.publish(clock)
+        self._clock_msg = clock
         self._ref = X.labelled(ns, C.REFERENCE_FIELDS, (
             self.v[i], self.v[i + 1], self.dt_s, self.g[i], self.d[i], float(k), float(k // self.steps_per_loop)),
-            msg=self._ref)
+            msg=self._ref if reuse else None)
         self.pub_ref.publish(self._ref)
         now = time.monotonic()
         if self.wall_sent:
@@ -168,13 +183,35 @@ class CyclePlayer(Node):
             if self.guard:
                 self.guard.reset()
             self.send(self.k + 1)
+        elif self.holding_since is not None and self.k - k_done <= self.max_lead_steps // 2:
+            self.release()
 
     def tick(self):
         if self.k + 1 >= self.total_steps:
             return
-        if self.completed < self.k:
-            self.overruns += 1
+        behind = self.k - self.completed
+        if behind >= self.max_lead_steps:
+            # a graph further behind would lose steps off the topics' history and reject stamps
+            # beyond its window: hold the clock until it is half way back (real time slips, said
+            # in the stats and diagnostics). The timer stops meanwhile: at a short period its
+            # ticks alone would keep the executor from the graph's messages.
+            if not self.held:
+                self.get_logger().warn(f'the graph is {behind} steps behind real time: holding the reference')
+            self.holding_since = time.monotonic()
+            self.rt_timer.cancel()
+            self.diag.warn('holding', f'graph {behind} steps behind real time: reference held')
+            return
+        if behind > 0:
+            self.overruns += 1          # the last step is not complete when the next is due
         self.send(self.k + 1)
+
+    def release(self):
+        """The graph is half way back from a hold: real time goes on from here."""
+        self.held_s += time.monotonic() - self.holding_since
+        self.held += 1
+        self.holding_since = None
+        self.wall_sent = 0.0            # the held period is not a step period
+        self.rt_timer.reset()
 
     def finish(self):
         if self.done_future.done():
@@ -189,6 +226,8 @@ class CyclePlayer(Node):
             stats.update(period_mean_s=float(p.mean()), period_p99_s=float(np.percentile(p, 99)),
                          jitter_p99_s=float(np.percentile(np.abs(p - target), 99)) if target else None,
                          overruns=self.overruns, overrun_share=self.overruns / max(len(p), 1))
+            if self.mode == 'realtime':
+                stats.update(holds=self.held, held_s=self.held_s)
         self.stats = stats
         self.write_stats(stats)
         self.pub_event.publish(X.event(self.stamp(self.total_steps), 'cycle_end'))

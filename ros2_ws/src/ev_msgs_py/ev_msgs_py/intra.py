@@ -24,8 +24,12 @@ about 20 us a delivery, 30 deliveries a step. With intra-process delivery on (on
 Without an ``IntraProcess`` for its context (``ros2 run``, ``ev node``, ``ev run --processes``,
 tests that build nodes themselves) :func:`publisher` and :func:`subscription` are plain rclpy.
 
-Published message objects are refilled by their publishers for the next step; a subscriber must
-read what it needs in its callback (every node here does) and not keep the object.
+A published message object is queued as it is, not copied: a publisher may refill it only once
+every subscriber has had it. The step nodes refill theirs for the next step, which only comes
+after inputs that were queued behind the last one (FIFO); the cycle player refills only in
+lockstep (a realtime tick can come before the queue has delivered the previous reference: a
+refilled one made every node see step 2 twice and never step 1, and the graph stalled). A
+subscriber must read what it needs in its callback (every node here does) and not keep the object.
 """
 from __future__ import annotations
 
