@@ -82,6 +82,10 @@ class Vcu:
         its open-circuit drag."""
         self.available[index] = False
 
+    def mark_available(self, index: int) -> None:
+        """Take drive ``index`` into the split again (it answers again)."""
+        self.available[index] = True
+
     def failed_drag_nm(self, speed_radps: float) -> float:
         return sum(d.open_circuit_drag_nm(speed_radps)
                    for d, ok in zip(self.dt_train.drives, self.available) if not ok)

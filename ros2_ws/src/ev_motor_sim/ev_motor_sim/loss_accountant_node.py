@@ -180,6 +180,9 @@ class LossAccountantNode(Node):
             was = self.available[i] > 0.5
             if was and not avail[i]:
                 self.record_fault(t_s, w, 'failed', 'marked failed by the VCU (no answer); split over the others')
+            elif avail[i] and not was:
+                self.record_fault(t_s, w, 'recovered', 'answering again: back in the split')
+                self.silent.discard(w)
             if w in missing and w not in self.silent:
                 self.silent.add(w)
                 self.record_fault(t_s, w, 'no state', 'no loss report for this step: counted as failed')

@@ -53,6 +53,10 @@ class VehicleSimNode(Node):
         self.pub_joints = intra.publisher(self, JointState, C.JOINT_STATES, C.STEP_QOS)
         self.pub_battery = intra.publisher(self, BatteryState, C.BATTERY, C.STEP_QOS)
         self.pub_timeouts = intra.publisher(self, Header, C.MOTOR_TIMEOUTS, C.STEP_QOS)
+        self.pub_answering = intra.publisher(self, Header, C.MOTOR_ANSWERING, C.STEP_QOS)
+        self.failed: set[int] = set()        # drives the VCU's newest status marks failed
+        self.last_step = (-1, 0)             # (stamp, dt) of the step integrated last
+        self.answered_seen: set[tuple[int, int]] = set()
         g = self.diag.guard
         intra.subscription(self, JointState, C.REFERENCE, g(self.on_reference, C.REFERENCE), C.STEP_QOS)
         intra.subscription(self, JointState, C.VCU_STATUS, g(self.on_status, C.VCU_STATUS), C.STEP_QOS)
@@ -105,12 +109,18 @@ class VehicleSimNode(Node):
         v = X.read_labelled(msg, C.VCU_FIELDS, allow_nan=('beta',))
         avail = tuple(v[C.VCU_FIELDS.index(f'{w}_available')] > 0.5 for w in C.WHEELS)
         self.status[ns] = (v[C.VCU_FIELDS.index('friction_brake_nm')], avail)
+        self.failed = {i for i in range(4) if not avail[i]}
         self.waiting_since[ns] = time.monotonic()
         self.try_integrate(ns)
 
     def on_motor_joint(self, i: int, msg: JointState):
         ns = X.stamp_ns(msg.header.stamp)
         t = X.read_motor_joint(msg, C.WHEEL_JOINTS[i])
+        if i in self.failed and ns in (self.state_ns, self.last_step[0]) and (i, ns) not in self.answered_seen:
+            # a drive marked failed answers the step in flight (or the one just done: it is not
+            # waited for, so it may come after the others): said to the VCU, which re-admits it
+            self.answered_seen.add((i, ns))
+            self.pub_answering.publish(X.event(ns, C.WHEELS[i]))
         if ns < self.state_ns or ns in self.integrated:
             return                                          # a repeat, or too late
         self.window.check(ns, f'motors/{C.WHEELS[i]}/joint_state')
@@ -145,6 +155,9 @@ class VehicleSimNode(Node):
         for i in range(4):
             self.angles[i] = (self.angles[i] + 0.5 * (w0 + w1) * dt) % 6.283185307179586
         end = ns + int(round(dt * X.NS))
+        self.last_step = (ns, int(round(dt * X.NS)))
+        if self.answered_seen:
+            self.answered_seen = {k for k in self.answered_seen if k[1] >= ns}
         self.integrated[ns] = (end, answered, time.monotonic())   # until its battery step
         self.window.advance(end, int(round(dt * X.NS)))
         self.publish_state(end, [t + brake / 4 for t in torques])

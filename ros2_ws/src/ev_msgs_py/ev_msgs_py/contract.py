@@ -40,6 +40,7 @@ SUMMARY = 'loss/summary'                # diagnostic_msgs/DiagnosticArray, 1 Hz 
 CYCLE_EVENT = 'cycle/event'             # std_msgs/Header: frame_id 'cycle_end' with the end stamp
 DIAGNOSTICS = 'diagnostics'             # diagnostic_msgs/DiagnosticArray, each node at 1 Hz sim time
 MOTOR_TIMEOUTS = 'motors/timeouts'      # std_msgs/Header: frame_id wheel, stamp the step the plant went on without it
+MOTOR_ANSWERING = 'motors/answering'    # std_msgs/Header: frame_id wheel, stamp a step a drive marked failed answered
 
 
 def motor_state_topic(wheel: str) -> str:
@@ -68,6 +69,7 @@ MIN_SUBSCRIBERS = {
     **{f'motors/{w}/state': 2 for w in WHEELS},        # vehicle_sim, loss_accountant
     **{f'motors/{w}/joint_state': 1 for w in WHEELS},  # vehicle_sim
     MOTOR_TIMEOUTS: 1,       # vcu (drive failure detection)
+    MOTOR_ANSWERING: 1,      # vcu (re-admits a failed drive that answers again)
     CYCLE_EVENT: 1,          # loss_accountant (every node's diagnostics listen too)
 }
 
@@ -85,6 +87,7 @@ TOPIC_TYPES = {
     CYCLE_EVENT: 'std_msgs/msg/Header',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     MOTOR_TIMEOUTS: 'std_msgs/msg/Header',
+    MOTOR_ANSWERING: 'std_msgs/msg/Header',
     **{motor_state_topic(w): 'sensor_msgs/msg/JointState' for w in WHEELS},
     **{motor_joint_topic(w): 'sensor_msgs/msg/JointState' for w in WHEELS},
 }

@@ -215,7 +215,7 @@ def summary_array(ns: int, name: str, summary: Mapping, final: bool) -> Diagnost
 
 
 def read_motor_timeout(h: Header) -> tuple[int, int]:
-    """(wheel index, step stamp ns) of a motors/timeouts event."""
+    """(wheel index, step stamp ns) of a motors/timeouts or motors/answering event."""
     if h.frame_id not in WHEELS:
         raise ContractError(f'frame_id {h.frame_id!r} is not a wheel ({", ".join(WHEELS)})')
     return WHEELS.index(h.frame_id), stamp_ns(h.stamp)

@@ -46,6 +46,10 @@ class VcuNode(Node):
         self.stale_steps = self.declare_parameter('motor_stale_steps', 3, ParameterDescriptor(
             description='a motor that has not answered for this many steps is marked failed',
             integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)], read_only=True)).value
+        self.recover_steps = self.declare_parameter('motor_recover_steps', 3, ParameterDescriptor(
+            description='a failed motor that answers this many steps in a row is taken into the split '
+            'again (0: a failed motor stays failed)',
+            integer_range=[IntegerRange(from_value=0, to_value=100000, step=1)], read_only=True)).value
         self.tracking_tol_mps = float_param(self, 'tracking_tolerance_mps', 0.894, 'WARN above this speed error (2 mph)', 0.0, 100.0)
         self.refs: dict[int, list[float]] = {}
         self.odom: dict[int, float] = {}
@@ -53,6 +57,8 @@ class VcuNode(Node):
         self._cmd = self._status = None          # the outgoing messages, refilled each step
         self.silent_last: list[int | None] = [None] * 4   # last step the plant went on without the motor
         self.silent_run = [0] * 4                           # ... and how many steps in a row
+        self.answer_last: list[int | None] = [None] * 4   # last step a failed motor answered
+        self.answer_run = [0] * 4                           # ... and how many steps in a row
         self.window = StepWindow()
         self.diag = Diagnostics(self)
         self.pub_cmd = intra.publisher(self, JointState, C.COMMAND, C.STEP_QOS)
@@ -61,6 +67,7 @@ class VcuNode(Node):
         intra.subscription(self, JointState, C.REFERENCE, g(self.on_reference, C.REFERENCE), C.STEP_QOS)
         intra.subscription(self, JointState, C.JOINT_STATES, g(self.on_wheels, C.JOINT_STATES), C.STEP_QOS)
         intra.subscription(self, Header, C.MOTOR_TIMEOUTS, g(self.on_motor_timeout, C.MOTOR_TIMEOUTS), C.STEP_QOS)
+        intra.subscription(self, Header, C.MOTOR_ANSWERING, g(self.on_motor_answering, C.MOTOR_ANSWERING), C.STEP_QOS)
 
     @staticmethod
     def check_gains(g) -> str | None:
@@ -102,12 +109,21 @@ class VcuNode(Node):
     def on_motor_timeout(self, msg: Header):
         """The plant went on without a motor for a step: count consecutive silent steps."""
         i, ns = X.read_motor_timeout(msg)
-        last = self.silent_last[i]
+        self._count(self.silent_last, self.silent_run, i, ns)
+
+    def on_motor_answering(self, msg: Header):
+        """A motor marked failed answered a step: count consecutive answered steps."""
+        i, ns = X.read_motor_timeout(msg)
+        if not self.core.available[i]:
+            self._count(self.answer_last, self.answer_run, i, ns)
+
+    def _count(self, last_ns: list, run: list, i: int, ns: int) -> None:
+        last = last_ns[i]
         if last is not None and ns <= last:
             return                                          # a repeat
         dt_ns = self.window.dt_ns
-        self.silent_run[i] = self.silent_run[i] + 1 if last is not None and dt_ns and ns - last == dt_ns else 1
-        self.silent_last[i] = ns
+        run[i] = run[i] + 1 if last is not None and dt_ns and ns - last == dt_ns else 1
+        last_ns[i] = ns
 
     def check_motors(self):
         """Mark a motor failed after ``motor_stale_steps`` consecutive steps without an answer."""
@@ -118,6 +134,16 @@ class VcuNode(Node):
                         f'{self.silent_last[i] / X.NS:.2f} s); split over {sum(self.core.available)} motors')
                 self.get_logger().error(text)
                 self.diag.error(f'motor {w} failed', text)
+                self.answer_last[i], self.answer_run[i] = None, 0
+            elif (not self.core.available[i] and self.recover_steps
+                    and self.answer_run[i] >= self.recover_steps):
+                self.core.mark_available(i)
+                text = (f'motor {w} answers again ({self.answer_run[i]} steps in a row, last '
+                        f'{self.answer_last[i] / X.NS:.2f} s): back in the split of {sum(self.core.available)} motors')
+                self.get_logger().warn(text)
+                self.diag.warn(f'motor {w} re-admitted', text)
+                self.silent_last[i], self.silent_run[i] = None, 0
+                self.answer_last[i], self.answer_run[i] = None, 0
 
     def try_step(self, ns: int):
         if ns not in self.refs or ns not in self.odom:
