@@ -474,3 +474,87 @@ def test_player_steps_only_on_the_valid_end_of_each_step(ctx, data):
         ctx, data, 'player', player_run, garbage_for_player, steps, 0)
     assert refs == clean[0] and len(refs) == steps and done is True
     assert rejections(counts) == sum(len(g) for g in garbage.values())
+
+
+# ------------------------------------------------------------------------------ failed motors coming back
+class FakeClock:
+    """time.monotonic for a node module: the test moves it (no sleeping)."""
+
+    def __init__(self):
+        self.now = 1000.0
+
+    def monotonic(self):
+        return self.now
+
+
+def test_vcu_takes_a_failed_motor_back_after_the_set_number_of_answered_steps(ctx):
+    from ev_vcu.vcu_node import VcuNode
+    for recover, want in ((3, [1.0] * 4 + [0.0] * 6 + [1.0] * 4), (0, [1.0] * 4 + [0.0] * 10)):
+        node, subs, recs = make(ctx, VcuNode, f'vcu_back_{recover}', motor_stale_steps=3, motor_recover_steps=recover)
+        try:
+            for k in range(14):
+                subs['reference'](reference(k, v=8.0))
+                subs['joint_states'](wheels(k, w=32.0))
+                if k in (1, 2, 3):                       # silent 1-3: failed from step 4
+                    subs['motors/timeouts'](timeout_event(k, 'rl'))
+                if k == 5 or k >= 7:                     # answers 5, then 7, 8, 9 in a row: back from 10
+                    subs['motors/answering'](timeout_event(k, 'rl'))
+                    subs['motors/answering'](timeout_event(k, 'rl'))     # a repeat changes nothing
+            avail = [vcu_status_fields(m)['rl_available'] for m in recs['pub_status'].msgs]
+            assert avail == want, (recover, avail)
+            rl = [m.effort[2] for m in recs['pub_cmd'].msgs]
+            assert all(t == 0.0 for t, a in zip(rl, avail) if not a) and all(rl[k] != 0.0 for k in range(14) if avail[k])
+            assert node.diag.counts.get('motor rl re-admitted', 0) == (1 if recover else 0)
+        finally:
+            node.destroy_node()
+
+
+def test_plant_says_when_a_failed_motor_answers_and_waits_longer_for_a_motor_never_heard(ctx, monkeypatch):
+    """motors/answering: once per step a drive marked failed answers (the step in flight or the
+    one just done). Timeouts: motor_timeout_s for a motor heard before, first_answer_timeout_s
+    while it has never been heard on that topic (start-up discovery can take seconds)."""
+    import ev_motor_sim.vehicle_sim_node as vsn
+    from ev_msgs_py import convert as X
+    clock = FakeClock()
+    monkeypatch.setattr(vsn, 'time', clock)
+    node, subs, recs = make(ctx, vsn.VehicleSimNode, 'plant_timeouts', motor_timeout_s=0.3, first_answer_timeout_s=10.0)
+    wheels_ = ('fl', 'fr', 'rl', 'rr')
+    try:
+        subs['reference'](reference(0))
+        subs['status'](status(0))
+        for w in ('fl', 'fr', 'rl'):                     # rr has never answered
+            subs[f'motors/{w}/joint_state'](motor_joint(0, w, 10.0))
+        clock.now += 5.0
+        node.check_timeouts()
+        assert recs['pub_joints'].msgs[-1].header.stamp.nanosec == 0      # still waiting (only the initial state)
+        subs['motors/rr/joint_state'](motor_joint(0, 'rr', 10.0))      # rr matched late: step 0 goes on
+        assert X.stamp_ns(recs['pub_joints'].msgs[-1].header.stamp) == DT_NS
+        send_motor_states(subs, 0)
+        # step 1: rr silent, heard before: 0.3 s
+        subs['reference'](reference(1))
+        subs['status'](status(1))
+        for w in ('fl', 'fr', 'rl'):
+            subs[f'motors/{w}/joint_state'](motor_joint(1, w, 10.0))
+        clock.now += 0.31
+        node.check_timeouts()
+        assert [X.read_motor_timeout(h) for h in recs['pub_timeouts'].msgs] == [(3, DT_NS)]
+        assert X.stamp_ns(recs['pub_joints'].msgs[-1].header.stamp) == 2 * DT_NS
+        # step 2: the VCU has marked rl failed; rl answers anyway (before and after the step is done)
+        for w in ('fl', 'fr', 'rl'):
+            subs[f'motors/{w}/state'](motor_state(1, w, 10.0))
+        subs['reference'](reference(2))
+        subs['status'](status(2, avail=(1.0, 1.0, 0.0, 1.0)))
+        subs['motors/rl/joint_state'](motor_joint(2, 'rl', 10.0))
+        subs['motors/rl/joint_state'](motor_joint(2, 'rl', 10.0))   # a repeat: said once
+        for w in ('fl', 'fr', 'rr'):
+            subs[f'motors/{w}/joint_state'](motor_joint(2, w, 10.0))
+        assert X.stamp_ns(recs['pub_joints'].msgs[-1].header.stamp) == 3 * DT_NS   # not waited for
+        subs['reference'](reference(3))
+        subs['status'](status(3, avail=(1.0, 1.0, 0.0, 1.0)))
+        for w in ('fl', 'fr', 'rr'):
+            subs[f'motors/{w}/joint_state'](motor_joint(3, w, 10.0))
+        subs['motors/rl/joint_state'](motor_joint(3, 'rl', 10.0))  # after its step was integrated
+        assert [X.read_motor_timeout(h) for h in recs['pub_answering'].msgs] == [(2, 2 * DT_NS), (2, 3 * DT_NS)]
+        assert [wheels_[i] for i, _ in map(X.read_motor_timeout, recs['pub_timeouts'].msgs)] == ['rr']
+    finally:
+        node.destroy_node()

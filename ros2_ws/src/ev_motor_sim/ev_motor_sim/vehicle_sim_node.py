@@ -35,6 +35,10 @@ class VehicleSimNode(Node):
         self.motor_timeout_s = float_param(self, 'motor_timeout_s', 5.0,
                                            'a motor that does not answer a step within this wall time '
                                            'counts as failed for it (no torque, open-circuit drag)', 1e-3, 3600.0)
+        self.first_answer_timeout_s = float_param(
+            self, 'first_answer_timeout_s', 10.0, 'the wait for a motor not heard from yet on a topic (at the start '
+            'DDS discovery can take seconds to match a pair of endpoints in two other processes)', 1e-3, 3600.0)
+        self.heard: tuple[set[int], set[int]] = (set(), set())    # motors heard on joint_state / state
         self.core: CL.Plant | None = None
         self.refs: dict[int, list[float]] = {}
         self.status: dict[int, tuple[float, tuple[bool, ...]]] = {}   # stamp -> (friction brake, available)
@@ -124,6 +128,7 @@ class VehicleSimNode(Node):
         if ns < self.state_ns or ns in self.integrated:
             return                                          # a repeat, or too late
         self.window.check(ns, f'motors/{C.WHEELS[i]}/joint_state')
+        self.heard[0].add(i)
         self.torques.setdefault(ns, {}).setdefault(i, t)
         self.try_integrate(ns)
 
@@ -168,6 +173,7 @@ class VehicleSimNode(Node):
         vals = X.read_labelled(msg, C.MOTOR_FIELDS)
         if self.last_battery and ns < self.last_battery[0]:
             return                                          # a repeat of a step already closed
+        self.heard[1].add(i)
         self.dc.setdefault(ns, {}).setdefault(i, vals[_DC])
         self.try_battery(ns)
 
@@ -199,16 +205,26 @@ class VehicleSimNode(Node):
                                     'soc': b['soc'], 'grade': self.grade})
 
     def check_timeouts(self):
-        """A step waiting for a motor longer than motor_timeout_s goes on without it."""
+        """A step waiting for a motor longer than motor_timeout_s goes on without it
+        (first_answer_timeout_s while a motor it waits for has not been heard on that topic yet)."""
         now = time.monotonic()
-        t0 = self.waiting_since.get(self.state_ns)
-        if t0 is not None and now - t0 > self.motor_timeout_s:
-            self.try_integrate(self.state_ns, timed_out=True)
+        ns = self.state_ns
+        t0 = self.waiting_since.get(ns)
+        if t0 is not None and ns in self.status:
+            avail, tq = self.status[ns][1], self.torques.get(ns, {})
+            wait = self._timeout(i for i in range(4) if avail[i] and i not in tq and i not in self.heard[0])
+            if now - t0 > wait:
+                self.try_integrate(ns, timed_out=True)
         for ns in sorted(self.integrated):
-            if now - self.integrated[ns][2] > self.motor_timeout_s:
+            _, answered, t1 = self.integrated[ns]
+            dc = self.dc.get(ns, {})
+            if now - t1 > self._timeout(i for i in answered if i not in dc and i not in self.heard[1]):
                 self.try_battery(ns, timed_out=True)
             else:
                 break
+
+    def _timeout(self, unheard) -> float:
+        return max(self.motor_timeout_s, self.first_answer_timeout_s) if any(True for _ in unheard) else self.motor_timeout_s
 
 
 _DC = C.MOTOR_FIELDS.index('dc_power_w')
