@@ -126,7 +126,8 @@ class VcuNode(Node):
         last_ns[i] = ns
 
     def check_motors(self):
-        """Mark a motor failed after ``motor_stale_steps`` consecutive steps without an answer."""
+        """Mark a motor failed after ``motor_stale_steps`` consecutive steps without an answer;
+        take a failed one back after ``motor_recover_steps`` consecutive answered steps."""
         for i, w in enumerate(C.WHEELS):
             if self.core.available[i] and self.silent_run[i] >= self.stale_steps:
                 self.core.mark_failed(i)
