@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from ev_test_support import wait_for
+from ev_test_support import child_pid, sim_time_in_csv, wait_for
 import yaml
 
 VENV = Path(sys.executable).parent.parent
@@ -177,6 +177,36 @@ def test_bag_report_equals_the_accountants_final_summary(full, tmp_path):
     text = ev(env, 'bag', 'report', str(full['bag']))
     assert text.returncode == 0, text.stderr
     assert loss_table([s], ['elrs']) in text.stdout       # the same table as `ev run`
+
+
+def test_bag_report_of_a_run_with_a_failed_motor_equals_the_accountant(domains, tmp_path):
+    """--processes, recorded, rl SIGKILLed at 40 s: the bag has no state of rl from then on; the
+    report adds its failed-drive state (open-circuit drag) for the silent and the failed steps as
+    the accountant did, and gets the same energies."""
+    env = domains.set(domains.next_id())
+    bag, ts = tmp_path / 'bag', tmp_path / 'ts.csv'
+    p = subprocess.Popen([EV, 'run', '--json', '--timeout', '400', '--processes', '--max-steps', '1200',
+                          '--record', str(bag), '--timeseries-csv', str(ts), '-p', 'vehicle_sim:motor_timeout_s:=0.3'],
+                         env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    try:
+        wait_for(lambda: sim_time_in_csv(ts) >= 40.0, 200, 'sim time 40 s', p)
+        os.kill(child_pid(p.pid, 'motor_rl'), signal.SIGKILL)
+        out, err = p.communicate(timeout=400)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 0, err[-3000:]
+    s = json.loads(out)
+    faults = [f['fault'] for f in s['faults'] if f['component'] == 'rl']
+    assert 'failed' in faults and 'timed out' in faults, s['faults']
+    c = counts(bag)
+    assert c['motors/rl/state'] < c['motors/rr/state'] == 1200
+    rep = ev_json(env, 'bag', 'report', str(bag), '--json')
+    assert 'incomplete_steps' not in rep
+    assert_energy_equal(rep, {k: v for k, v in s.items() if k not in ('player', 'bag')})
+    print(f"\nrl states in the bag: {c['motors/rl/state']} of 1200; report == accountant, "
+          f"total loss {rep['energy_j']['total_loss']:.3f} J")
 
 
 def test_bag_info_lists_storage_duration_and_counts(full):

@@ -6,7 +6,6 @@ back to back give identical per-cycle losses with bounded memory.
 Progress is followed by polling files the graph writes (the accountant's CSV is flushed every sim
 second) or a clock subscriber; never by sleeping a guessed time.
 """
-import csv
 import json
 import math
 import os
@@ -18,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ev_test_support import wait_for
+from ev_test_support import child_pid, csv_rows, proc_cmdline_env, sim_time_in_csv, wait_for
 
 VENV = Path(sys.executable).parent.parent
 EV = str(VENV / 'bin' / 'ev')
@@ -36,39 +35,6 @@ def finish(p, timeout=500):
     return json.loads(out), err
 
 
-def csv_rows(path):
-    try:
-        with open(path, newline='') as f:
-            rows = list(csv.reader(f))
-    except OSError:
-        return None, []
-    if not rows:
-        return None, []
-    return rows[0], [r for r in rows[1:] if len(r) == len(rows[0])]
-
-
-def sim_time_in_csv(path) -> float:
-    _, rows = csv_rows(path)
-    return float(rows[-1][0]) if rows else -1.0
-
-
-def child_pid(parent: int, node: str) -> int:
-    """The pid of the child of ``parent`` running ``node`` (its --ros-args remap names it)."""
-    for d in os.listdir('/proc'):
-        if not d.isdigit():
-            continue
-        try:
-            with open(f'/proc/{d}/stat') as f:
-                ppid = int(f.read().rsplit(')', 1)[1].split()[1])
-            with open(f'/proc/{d}/cmdline', 'rb') as f:
-                cmd = f.read().split(b'\0')
-        except (OSError, ValueError, IndexError):
-            continue
-        if ppid == parent and f'__node:={node}'.encode() in cmd:
-            return int(d)
-    raise LookupError(f'no child {node} of {parent}')
-
-
 def healthy(max_steps):
     from ev_core.closed_loop import simulate
     from ev_core.cycles import load_cycle
@@ -78,14 +44,6 @@ def healthy(max_steps):
 
 
 # ------------------------------------------------------------------------ motor failure
-def proc_cmdline_env(pid: int) -> tuple[list[str], dict]:
-    with open(f'/proc/{pid}/cmdline', 'rb') as f:
-        cmd = [a.decode() for a in f.read().split(b'\0') if a]
-    with open(f'/proc/{pid}/environ', 'rb') as f:
-        env = dict(kv.decode().split('=', 1) for kv in f.read().split(b'\0') if b'=' in kv)
-    return cmd, env
-
-
 def rl_failed_in_csv(path) -> bool:
     head, rows = csv_rows(path)
     if not head:

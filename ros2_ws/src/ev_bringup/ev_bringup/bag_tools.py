@@ -66,15 +66,23 @@ def _labelled(msg, labels, where):
     return dict(zip(labels, (float(x) for x in msg.position)))
 
 
-def bag_report(path, battery: str = 'battery', vehicle: str = 'vehicle') -> dict:
-    """The energy summary recomputed from a bag: every step with all four ``motors/<w>/state`` and
-    the ``vcu/status`` of its stamp goes through ev_core.closed_loop.Accountant in stamp order, as
-    the loss_accountant does. Labels (cycle, strategy, front, rear) come from the recorded final
-    ``loss/summary`` if there is one. Same keys as the accountant's final summary."""
+def bag_report(path, battery: str = 'battery', vehicle: str = 'vehicle', front: str | None = None,
+               rear: str | None = None, inverter: str = 'inverter') -> dict:
+    """The energy summary recomputed from a bag: each step's ``vcu/status`` and the
+    ``motors/<w>/state`` of its stamp go through ev_core.closed_loop.Accountant in stamp order, as
+    the loss_accountant does: a drive the status counts failed, or one that sent no state for the
+    step, adds its failed-drive state (open-circuit drag; ev_core.closed_loop.step_motor_states).
+    Steps after the last recorded motor state (an interrupted recording) are left out and counted
+    as ``incomplete_steps``. Labels (cycle, strategy, front, rear) come from the recorded final
+    ``loss/summary`` if there is one; the front/rear motors (for a failed drive's drag) from
+    ``front``/``rear``, else those labels, else pmsm1/pmsm2. Same keys as the accountant's final
+    summary."""
     from ev_core import closed_loop as CL
-    from ev_core.params import load_battery, load_vehicle
+    from ev_core.drivetrain import Drivetrain
+    from ev_core.params import load_battery, load_inverter, load_motor, load_vehicle
     p = Path(path)
-    acc = CL.Accountant(load_battery(battery), load_vehicle(vehicle).wheel_radius_m)
+    veh = load_vehicle(vehicle)
+    acc = CL.Accountant(load_battery(battery), veh.wheel_radius_m)
     motors: dict[int, dict[str, dict]] = {}
     vcu: dict[int, dict] = {}
     labels: dict[str, str] = {}
@@ -104,9 +112,19 @@ def bag_report(path, battery: str = 'battery', vehicle: str = 'vehicle') -> dict
                     kv = {kv.key: kv.value for kv in st.values}
                     labels = {k: kv[k] for k in ('cycle', 'strategy', 'front', 'rear') if k in kv}
                     complete = kv.get('complete', 'True') == 'True'
-    steps = sorted(ns for ns, m in motors.items() if len(m) == 4 and ns in vcu)
+    last_state_ns = max(motors, default=-1)
+
+    def usable(ns):
+        avail = [vcu[ns][f'{w}_available'] > 0.5 for w in C.WHEELS]
+        reported = motors.get(ns, {})
+        # a missing state the accountant counted as failed: later steps have states
+        return all(w in reported for w, a in zip(C.WHEELS, avail) if a) or ns < last_state_ns
+    steps = sorted(ns for ns in vcu if usable(ns))
     if not steps:
-        raise BagError(f'{p}: no complete step (four motor states and the VCU status of one stamp)')
+        raise BagError(f'{p}: no complete step (the VCU status and the motor states of one stamp)')
+    drives = Drivetrain.four_wheel(load_motor(front or labels.get('front', 'pmsm1')),
+                                   load_motor(rear or labels.get('rear', 'pmsm2')),
+                                   load_inverter(inverter)).drives
     end_ns = None
     loops, cur, start = [], None, None      # per-loop energies as the accountant keeps them
 
@@ -122,7 +140,9 @@ def bag_report(path, battery: str = 'battery', vehicle: str = 'vehicle') -> dict
             if cur is not None:
                 close_loop(ns / 1e9)
             cur, start = li, {'time_s': ns / 1e9, 'energy_j': dict(acc.energy_j), 'steps': acc.steps}
-        acc.add({w: motors[ns][w] for w in C.WHEELS}, v, v['step_s'])
+        avail = [v[f'{w}_available'] > 0.5 for w in C.WHEELS]
+        acc.add(CL.step_motor_states(drives, C.WHEELS, avail, motors.get(ns, {}), v['speed_mps'] / veh.wheel_radius_m),
+                v, v['step_s'])
         end_ns = ns + int(round(v['step_s'] * 1e9))
     close_loop(end_ns / 1e9)
     out = acc.summary(**labels)

@@ -357,6 +357,19 @@ def vcu_fields(out: VcuOutput, speed_mps: float, ref_now_mps: float, dt_s: float
             **{f'{w}_available': float(a) for w, a in zip(('fl', 'fr', 'rl', 'rr'), out.available)}}
 
 
+def step_motor_states(drives, wheels, available, states: dict, speed_start_radps: float) -> dict[str, dict]:
+    """The four MOTOR_FIELDS dicts the Accountant adds for a step: the reported state of each
+    drive counted available that reported, else (failed, or silent for the step) the failed
+    drive's state at the step-mean wheel speed of an answered drive (the step-start speed if none
+    answered). Used by the loss accountant and by ``ev bag report`` alike."""
+    w0 = speed_start_radps
+    answered = [states[w] for w, a in zip(wheels, available) if a and w in states]
+    w_mean = answered[0]['speed_radps'] if answered else w0
+    return {w: (states[w] if available[i] and w in states
+                else failed_drive_state(drives[i], w0, 2.0 * w_mean - w0))
+            for i, w in enumerate(wheels)}
+
+
 def failed_drive_state(drive: MotorDrive, speed_start_radps: float, speed_end_radps: float) -> dict[str, float]:
     """MOTOR_FIELDS of a failed drive over a step: it delivers its open-circuit drag (taken at
     the step-start speed, as the plant applies it) at the step-mean speed; that work is its loss

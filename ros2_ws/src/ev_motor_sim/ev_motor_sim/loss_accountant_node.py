@@ -187,12 +187,7 @@ class LossAccountantNode(Node):
                 self.silent.add(w)
                 self.record_fault(t_s, w, 'no state', 'no loss report for this step: counted as failed')
         self.available = tuple(float(a) for a in avail)
-        w0 = vcu['speed_mps'] / self.radius_m
-        answered = [states[w] for w, a in zip(C.WHEELS, avail) if a and w in states]
-        w_mean = answered[0]['speed_radps'] if answered else w0
-        motors = {w: (states[w] if avail[i] and w in states
-                      else CL.failed_drive_state(self.drives[i], w0, 2.0 * w_mean - w0))
-                  for i, w in enumerate(C.WHEELS)}
+        motors = CL.step_motor_states(self.drives, C.WHEELS, avail, states, vcu['speed_mps'] / self.radius_m)
         self.start_loop_if_new(vcu['loop_index'], t_s)
         p = self.core.add(motors, vcu, dt)
         self.last_ns = ns

@@ -28,6 +28,9 @@ def add_arguments(p):
     rp.add_argument('dir')
     rp.add_argument('--battery', default='battery', help='battery parameters of the run (default battery)')
     rp.add_argument('--vehicle', default='vehicle', help='vehicle parameters of the run (default vehicle)')
+    rp.add_argument('--front', help="front motors of the run, for a failed drive's drag (default: the recorded summary's, else pmsm1)")
+    rp.add_argument('--rear', help="rear motors of the run (default: the recorded summary's, else pmsm2)")
+    rp.add_argument('--inverter', default='inverter', help='inverter parameters of the run (default inverter)')
     rp.add_argument('--json', action='store_true', help="print the summary (the accountant's keys) as JSON")
 
 
@@ -39,7 +42,7 @@ def main(args) -> int:
         return 0
     if args.bag_verb == 'report':
         from ev_core.report import loss_table
-        s = B.bag_report(args.dir, args.battery, args.vehicle)
+        s = B.bag_report(args.dir, args.battery, args.vehicle, args.front, args.rear, args.inverter)
         if args.json:
             print_json(s)
             return 0
