@@ -150,6 +150,17 @@ def test_a_motor_failure_costs_energy_and_the_balance_still_closes(motor_killed)
     assert e['total_loss'] > h['energy_j']['total_loss']
 
 
+def test_ev_run_prints_the_faults_grouped_by_component_and_kind():
+    from ev_bringup.verbs.run import fault_lines
+    faults = [{'time_s': t, 'component': 'rl', 'fault': 'timed out'} for t in (122.7, 122.5, 122.6)]
+    faults += [{'time_s': 122.8, 'component': 'rl', 'fault': 'failed'},
+               {'time_s': 122.4, 'component': 'rl', 'fault': 'no state'},
+               {'time_s': 226.6, 'component': 'rl', 'fault': 'recovered'}]
+    assert fault_lines(faults) == ['rl no state at 122.40 s', 'rl timed out x3 (122.50-122.70 s)',
+                                   'rl failed at 122.80 s', 'rl recovered at 226.60 s']
+    assert fault_lines([]) == []
+
+
 def test_realtime_motor_timeout_follows_the_step_period():
     """ev run --mode realtime gives the plant 5 wall step periods to hear a motor, within
     [0.5, 5] s; -p vehicle_sim:motor_timeout_s overrides it; lockstep keeps the node's 5 s."""

@@ -141,6 +141,27 @@ def main(args) -> int:
           f"{args.strategy}, {'processes' if args.processes else 'composed' if args.intra_process else 'composed (DDS delivery)'} {args.mode}: "
           f"{summary['duration_s']:.1f} s sim in {pl.get('wall_time_s', float('nan')):.2f} s wall "
           f"({pl.get('realtime_factor', float('nan')):.0f}x)")
+    if args.mode == 'realtime' and 'period_p99_s' in pl:
+        held = f", held {pl['holds']} times for {pl['held_s']:.2f} s (graph behind)" if pl.get('holds') else ''
+        print(f"realtime: step period p99 {1e3 * pl['period_p99_s']:.3f} ms, jitter p99 "
+              f"{1e3 * (pl.get('jitter_p99_s') or 0.0):.3f} ms, overruns {pl['overruns']} "
+              f"({100 * pl['overrun_share']:.2f} %){held}")
     print(f"speed tracking: RMS {summary['tracking_rms_error_mps']:.4f} m/s, max {summary['tracking_max_error_mps']:.4f} m/s")
+    faults = fault_lines(summary.get('faults', []))
+    if faults:
+        print('faults: ' + '; '.join(faults))
     print(loss_table([summary], [args.strategy]))
     return 0
+
+
+def fault_lines(faults: list[dict]) -> list[str]:
+    """The summary's faults, one entry per component and kind in order of first sim time:
+    'rl timed out x3 (122.50-122.70 s)', 'rl failed at 122.80 s'."""
+    groups: dict[tuple[str, str], list[float]] = {}
+    for f in sorted(faults, key=lambda f: f['time_s']):
+        groups.setdefault((f['component'], f['fault']), []).append(f['time_s'])
+    out = []
+    for (what, kind), ts in groups.items():
+        out.append(f'{what} {kind} at {ts[0]:.2f} s' if len(ts) == 1
+                   else f'{what} {kind} x{len(ts)} ({ts[0]:.2f}-{ts[-1]:.2f} s)')
+    return out
