@@ -151,7 +151,7 @@ def test_a_motor_failure_costs_energy_and_the_balance_still_closes(motor_killed)
 
 
 def test_ev_run_prints_the_faults_grouped_by_component_and_kind():
-    from ev_bringup.verbs.run import fault_lines
+    from ev_core.report import fault_lines
     faults = [{'time_s': t, 'component': 'rl', 'fault': 'timed out'} for t in (122.7, 122.5, 122.6)]
     faults += [{'time_s': 122.8, 'component': 'rl', 'fault': 'failed'},
                {'time_s': 122.4, 'component': 'rl', 'fault': 'no state'},

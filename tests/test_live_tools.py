@@ -431,6 +431,14 @@ def test_dashboard_renders_known_messages_offline():
     assert s['all_torque'] == 100.0
     assert s['battery'] == {'V': 50.0, 'A': -20.0, 'kW': 1.0} and s['soc'] == 0.8
     assert s['total_loss_kj'] == 12.345
+    assert '  faults    none' in text
+    faults = [{'time_s': 3.1, 'component': 'rl', 'fault': 'timed out'}, {'time_s': 3.2, 'component': 'rl', 'fault': 'timed out'},
+              {'time_s': 3.3, 'component': 'rl', 'fault': 'failed'}]
+    dash.ingest('summary', [summary_array(12_000_000_000, 'loss_accountant',
+                                          {'energy_j': {'total_loss': 12345.0}, 'faults': faults}, False)])
+    assert '  faults    rl timed out x2 (3.10-3.20 s); rl failed at 3.30 s' in dash.lines(5.0)
+    dash.ingest('summary', [summary_array(12_000_000_000, 'loss_accountant',
+                                          {'energy_j': {'total_loss': 12345.0}, 'faults': []}, False)])
     assert any('beta  0.250' in ln for ln in text) and any('error +0.0100 m/s' in ln for ln in text)
     assert 'diagnostics  no diagnostics yet' in text
     # a row stays parseable whatever its numbers: a large loss next to 100 %, and a negative

@@ -30,3 +30,16 @@ def loss_table(summaries: Sequence[Mapping], labels: Sequence[str] | None = None
     lines.append(f"{'mean beta (front share)':<24}" + ''.join(f"{s.get('mean_beta', float('nan')):>{width}.3f}" for s in summaries))
     lines.append(f"{'balance residual [J]':<24}" + ''.join(f"{s.get('balance_residual_j', 0.0):>{width}.2e}" for s in summaries))
     return '\n'.join(lines)
+
+
+def fault_lines(faults: list[dict]) -> list[str]:
+    """The summary's faults, one entry per component and kind in order of first sim time:
+    'rl timed out x3 (122.50-122.70 s)', 'rl failed at 122.80 s'."""
+    groups: dict[tuple[str, str], list[float]] = {}
+    for f in sorted(faults, key=lambda f: f['time_s']):
+        groups.setdefault((f['component'], f['fault']), []).append(f['time_s'])
+    out = []
+    for (what, kind), ts in groups.items():
+        out.append(f'{what} {kind} at {ts[0]:.2f} s' if len(ts) == 1
+                   else f'{what} {kind} x{len(ts)} ({ts[0]:.2f}-{ts[-1]:.2f} s)')
+    return out

@@ -23,6 +23,9 @@ from ev_msgs_py.node_main import run_node
 from ev_msgs_py.params_ros import declare_section, float_param
 
 
+ANSWER_WINDOW_STEPS = 100      # a failed drive's answer this many steps back still shows it is alive
+
+
 class VehicleSimNode(Node):
     def __init__(self, node_name: str = 'vehicle_sim', **kwargs):
         super().__init__(node_name, **kwargs)
@@ -120,9 +123,11 @@ class VehicleSimNode(Node):
     def on_motor_joint(self, i: int, msg: JointState):
         ns = X.stamp_ns(msg.header.stamp)
         t = X.read_motor_joint(msg, C.WHEEL_JOINTS[i])
-        if i in self.failed and ns in (self.state_ns, self.last_step[0]) and (i, ns) not in self.answered_seen:
-            # a drive marked failed answers the step in flight (or the one just done: it is not
-            # waited for, so it may come after the others): said to the VCU, which re-admits it
+        if (i in self.failed and (i, ns) not in self.answered_seen
+                and 0 <= self.state_ns - ns <= ANSWER_WINDOW_STEPS * self.last_step[1]):
+            # a drive marked failed answers a recent step: said to the VCU, which re-admits it.
+            # (It is not waited for, so on a loaded machine it can lag the graph by many steps;
+            # once taken back, the plant waits for it and it catches up.)
             self.answered_seen.add((i, ns))
             self.pub_answering.publish(X.event(ns, C.WHEELS[i]))
         if ns < self.state_ns or ns in self.integrated:
@@ -162,7 +167,8 @@ class VehicleSimNode(Node):
         end = ns + int(round(dt * X.NS))
         self.last_step = (ns, int(round(dt * X.NS)))
         if self.answered_seen:
-            self.answered_seen = {k for k in self.answered_seen if k[1] >= ns}
+            oldest = ns - ANSWER_WINDOW_STEPS * self.last_step[1]
+            self.answered_seen = {k for k in self.answered_seen if k[1] >= oldest}
         self.integrated[ns] = (end, answered, time.monotonic())   # until its battery step
         self.window.advance(end, int(round(dt * X.NS)))
         self.publish_state(end, [t + brake / 4 for t in torques])

@@ -1,6 +1,7 @@
 """Typed conversions between core quantities and the standard messages of the contract."""
 from __future__ import annotations
 
+import json
 import math
 from array import array
 from typing import Mapping, Sequence
@@ -197,6 +198,8 @@ def _flatten(prefix: str, obj, out: list[tuple[str, str]]):
             _flatten(f'{prefix}.{k}' if prefix else str(k), v, out)
     elif isinstance(obj, float):
         out.append((prefix, repr(obj)))
+    elif isinstance(obj, (list, tuple)):
+        out.append((prefix, json.dumps(obj)))          # e.g. faults: a JSON array of objects
     else:
         out.append((prefix, str(obj)))
 

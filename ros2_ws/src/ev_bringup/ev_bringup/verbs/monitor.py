@@ -254,7 +254,8 @@ class Dashboard:
                 f'   switching {kj("inverter_switching")}   total {kj("inverter_total")}',
                 f'  battery   ohmic {kj("battery")}   total loss {kj("total_loss")}',
                 f'  wheel work {kj("wheel_work")}   drawn from the battery {kj("battery_chemical")}'
-                f'   friction brake {kj("friction_brake")}']
+                f'   friction brake {kj("friction_brake")}',
+                f'  faults    {_faults(kv.get("faults"))}']
 
     def _diag_lines(self) -> list[str]:
         if not self.diag:
@@ -265,6 +266,18 @@ class Dashboard:
             lvl, msg = self.diag[name]
             out.append(f'  {LEVELS.get(lvl, str(lvl)):<5} {name:<{width}}  {msg}')
         return out
+
+
+def _faults(text) -> str:
+    """The summary's faults (a JSON array) grouped by drive and kind, or 'none'."""
+    import json
+    from ev_core.report import fault_lines
+    try:
+        faults = json.loads(text) if text else []
+        lines = fault_lines(faults)
+    except (ValueError, TypeError, KeyError):
+        return f'(unreadable: {text[:60]!r})'
+    return '; '.join(lines) if lines else 'none'
 
 
 def _pct(x) -> str:

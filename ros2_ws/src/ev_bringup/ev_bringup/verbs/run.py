@@ -147,21 +147,10 @@ def main(args) -> int:
               f"{1e3 * (pl.get('jitter_p99_s') or 0.0):.3f} ms, overruns {pl['overruns']} "
               f"({100 * pl['overrun_share']:.2f} %){held}")
     print(f"speed tracking: RMS {summary['tracking_rms_error_mps']:.4f} m/s, max {summary['tracking_max_error_mps']:.4f} m/s")
+    from ev_core.report import fault_lines
     faults = fault_lines(summary.get('faults', []))
     if faults:
         print('faults: ' + '; '.join(faults))
     print(loss_table([summary], [args.strategy]))
     return 0
 
-
-def fault_lines(faults: list[dict]) -> list[str]:
-    """The summary's faults, one entry per component and kind in order of first sim time:
-    'rl timed out x3 (122.50-122.70 s)', 'rl failed at 122.80 s'."""
-    groups: dict[tuple[str, str], list[float]] = {}
-    for f in sorted(faults, key=lambda f: f['time_s']):
-        groups.setdefault((f['component'], f['fault']), []).append(f['time_s'])
-    out = []
-    for (what, kind), ts in groups.items():
-        out.append(f'{what} {kind} at {ts[0]:.2f} s' if len(ts) == 1
-                   else f'{what} {kind} x{len(ts)} ({ts[0]:.2f}-{ts[-1]:.2f} s)')
-    return out
