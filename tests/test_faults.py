@@ -162,14 +162,15 @@ def test_ev_run_prints_the_faults_grouped_by_component_and_kind():
 
 
 def test_realtime_motor_timeout_follows_the_step_period():
-    """ev run --mode realtime gives the plant 5 wall step periods to hear a motor, within
-    [0.5, 5] s; -p vehicle_sim:motor_timeout_s overrides it; lockstep keeps the node's 5 s."""
+    """ev run --processes --mode realtime gives the plant 5 wall step periods to hear a motor,
+    within [0.5, 5] s; -p vehicle_sim:motor_timeout_s overrides it; lockstep and composed keep
+    the node's 5 s."""
     from ev_bringup.graph import GraphOptions, graph_spec
 
-    def timeout(**kw):
-        plant = next(s for s in graph_spec(GraphOptions(**kw)) if s.name == 'vehicle_sim')
+    def timeout(processes=True, **kw):
+        plant = next(s for s in graph_spec(GraphOptions(**kw), processes) if s.name == 'vehicle_sim')
         return plant.params.get('motor_timeout_s')
-    assert timeout() is None
+    assert timeout() is None and timeout(False, mode='realtime') is None
     assert timeout(mode='realtime') == 0.5                                   # 10 Hz at 1x: 5 periods 0.5 s
     assert timeout(mode='realtime', dt_s=0.5) == 2.5
     assert timeout(mode='realtime', dt_s=2.0) == 5.0

@@ -194,8 +194,11 @@ def realtime(domains):
     fast = run_composed(GraphOptions(max_steps=SHORT_STEPS, mode='realtime', realtime_factor=100.0),
                         progress=False, timeout_s=180)
     domains.set(domains.next_id())
+    # (the lockstep 5 s plant timeout: this is about the holds, a motor late on a loaded machine
+    # must not change the numbers)
     held = run_processes(GraphOptions(max_steps=SHORT_STEPS, mode='realtime', realtime_factor=1e4,
-                                      extra={'cycle_player': {'max_lead_steps': 20}}), progress=False, timeout_s=300)
+                                      extra={'cycle_player': {'max_lead_steps': 20},
+                                             'vehicle_sim': {'motor_timeout_s': 5.0}}), progress=False, timeout_s=300)
     return {'fast': fast, 'held': held}
 
 

@@ -97,7 +97,7 @@ class GraphOptions:
     intra_process: bool = True                    # composed: in-process delivery (ev_msgs_py.intra)
 
 
-def graph_spec(o: GraphOptions) -> list[NodeSpec]:
+def graph_spec(o: GraphOptions, processes: bool = False) -> list[NodeSpec]:
     strategy, beta = o.strategy, 0.5
     if strategy.startswith(('beta=', 'fixed=')):
         strategy, beta = 'fixed', float(strategy.split('=', 1)[1])
@@ -115,7 +115,9 @@ def graph_spec(o: GraphOptions) -> list[NodeSpec]:
             'time_constant_s': float(o.time_constant_s)}))
     motors = {'front_motor_params': o.front, 'rear_motor_params': o.rear}   # a failed drive's drag
     plant = dict(motors)
-    if o.mode == 'realtime':
+    if o.mode == 'realtime' and processes:
+        # (composed, a motor cannot go silent alone, but a pause of the whole process could
+        # outlast a short timeout while its answers wait in the queue: the node default stays)
         plant['motor_timeout_s'] = realtime_motor_timeout_s(o.dt_s, o.realtime_factor)
     specs.append(NodeSpec('ev_motor_sim', 'vehicle_sim', 'vehicle_sim', plant))
     specs.append(NodeSpec('ev_motor_sim', 'loss_accountant', 'loss_accountant', {**motors,
@@ -140,7 +142,7 @@ def graph_spec(o: GraphOptions) -> list[NodeSpec]:
 
 
 def realtime_motor_timeout_s(dt_s: float, factor: float) -> float:
-    """The plant's motor_timeout_s in realtime mode: 5 step periods of wall time, within
+    """The plant's motor_timeout_s in realtime --processes mode: 5 step periods of wall time, within
     [0.5, 5] s. The VCU marks a silent motor failed after motor_stale_steps (3) timeouts; with the
     lockstep default of 5 s a killed motor held a 10 Hz graph at 5x real time for 15 s, 750 steps
     behind the player (1000 stop it)."""
@@ -392,7 +394,7 @@ def run_processes(o: GraphOptions, network: bool = False, progress: bool = True,
     watch = CheckpointWatch(o)
     with SignalFlag() as flag:
         try:
-            specs = graph_spec(o)
+            specs = graph_spec(o, processes=True)
             for spec in specs:
                 if flag.signum:
                     break
