@@ -204,9 +204,35 @@ def test_bag_report_of_a_run_with_a_failed_motor_equals_the_accountant(domains, 
     assert c['motors/rl/state'] < c['motors/rr/state'] == 1200
     rep = ev_json(env, 'bag', 'report', str(bag), '--json')
     assert 'incomplete_steps' not in rep
-    assert_energy_equal(rep, {k: v for k, v in s.items() if k not in ('player', 'bag')})
-    print(f"\nrl states in the bag: {c['motors/rl/state']} of 1200; report == accountant, "
-          f"total loss {rep['energy_j']['total_loss']:.3f} J")
+    acc = {k: v for k, v in s.items() if k not in ('player', 'bag')}
+    # A reliable writer SIGKILLed mid-delivery can reach one reader and not another: rl's last
+    # state may be in the accountant's record and not in the bag, or the other way round. Find
+    # the steps where the two sources of rl's DC power disagree (the CSV has the accountant's).
+    from ev_msgs_py.bag import open_bag
+    from ev_test_support import csv_rows
+    bag_dc = {}
+    with open_bag(bag) as reader:
+        for x, _, raw in reader.messages(connections=[x for x in reader.connections
+                                                      if x.topic.lstrip('/') == 'motors/rl/state']):
+            m = reader.deserialize(raw, x.msgtype)
+            bag_dc[round(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, 1)] = m.position[list(m.name).index('dc_power_w')]
+    head, rows = csv_rows(ts)
+    t_i, dc_i, av_i = head.index('time_s'), head.index('rl_dc_power_w'), head.index('rl_available')
+    lost = [round(float(r[t_i]), 1) for r in rows    # (a step without rl's state counts it failed: DC 0)
+            if float(r[av_i]) == 1.0 and float(r[dc_i]) != bag_dc.get(round(float(r[t_i]), 1), 0.0)]
+    assert len(lost) <= 1 and all(abs(t - max(bag_dc)) <= 0.1 + 1e-9 for t in lost), (lost, max(bag_dc))
+    if not lost:
+        assert_energy_equal(rep, acc)
+    else:                # the other drives and every scalar still agree exactly
+        assert rep['steps'] == acc['steps']
+        for w in ('fl', 'fr', 'rr'):
+            for k, v in rep['per_motor_energy_j'][w].items():
+                assert v == pytest.approx(acc['per_motor_energy_j'][w][k], rel=ENERGY_REL, abs=1e-9), (w, k)
+        for k in ('duration_s', 'distance_m', 'tracking_rms_error_mps', 'tracking_max_error_mps'):
+            assert rep[k] == pytest.approx(acc[k], rel=ENERGY_REL, abs=1e-9), k
+    print(f"\nrl states in the bag: {c['motors/rl/state']} of 1200; steps where the bag and the accountant "
+          f"had different rl states (the SIGKILL race): {lost}; total loss report {rep['energy_j']['total_loss']:.3f} J, accountant "
+          f"{acc['energy_j']['total_loss']:.3f} J")
 
 
 def test_bag_info_lists_storage_duration_and_counts(full):
