@@ -60,3 +60,11 @@ def csv_rows(path):
 def sim_time_in_csv(path) -> float:
     _, rows = csv_rows(path)
     return float(rows[-1][0]) if rows else -1.0
+
+
+def kill_if_running(*procs):
+    """For a test's finally: SIGKILL and reap every Popen still running (one that failed the test)."""
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+            p.wait()

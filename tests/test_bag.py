@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from ev_test_support import child_pid, sim_time_in_csv, wait_for
+from ev_test_support import child_pid, csv_rows, kill_if_running, sim_time_in_csv, wait_for
 import yaml
 
 VENV = Path(sys.executable).parent.parent
@@ -78,9 +78,7 @@ def full(tmp_path_factory, domains):
         out, err = rec.communicate(timeout=600)
         assert rec.returncode == 0, err[-3000:]
     finally:
-        if rec.poll() is None:
-            rec.kill()
-            rec.wait()
+        kill_if_running(rec)
     summary = json.loads(out)
     env_c = domains.set(domains.next_id())
     replay = ev_json(env_c, 'run', '--json', '--timeout', '500', '--cycle', f'bag:{bag}')
@@ -193,9 +191,7 @@ def test_bag_report_of_a_run_with_a_failed_motor_equals_the_accountant(domains, 
         os.kill(child_pid(p.pid, 'motor_rl'), signal.SIGKILL)
         out, err = p.communicate(timeout=400)
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        kill_if_running(p)
     assert p.returncode == 0, err[-3000:]
     s = json.loads(out)
     faults = [f['fault'] for f in s['faults'] if f['component'] == 'rl']
@@ -209,7 +205,6 @@ def test_bag_report_of_a_run_with_a_failed_motor_equals_the_accountant(domains, 
     # state may be in the accountant's record and not in the bag, or the other way round. Find
     # the steps where the two sources of rl's DC power disagree (the CSV has the accountant's).
     from ev_msgs_py.bag import open_bag
-    from ev_test_support import csv_rows
     bag_dc = {}
     with open_bag(bag) as reader:
         for x, _, raw in reader.messages(connections=[x for x in reader.connections
@@ -310,9 +305,7 @@ def test_standalone_bag_record_stops_at_cycle_end(domains, tmp_path):
         run = ev_json(env, 'run', '--json', '--max-steps', '300')
         out, err = rec.communicate(timeout=60)            # ends by itself after cycle_end
     finally:
-        if rec.poll() is None:
-            rec.kill()
-            rec.wait()
+        kill_if_running(rec)
     assert rec.returncode == 0, err[-2000:]
     res = json.loads(out)
     assert res['interrupted'] is False
@@ -383,9 +376,7 @@ def test_interrupted_recording_leaves_a_closed_bag(domains, tmp_path, sig, proce
         took = time.monotonic() - t0
     finally:
         clock.close()
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        kill_if_running(p)
     print(f'\n{"processes" if processes else "composed"} {sig.name}: exit {p.returncode} after {took:.2f} s')
     assert p.returncode == 130 and took < 5.0
     assert f'interrupted by {sig.name} at sim time ' in err and f'bag {bag} closed' in err

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ev_test_support import child_pid, csv_rows, proc_cmdline_env, sim_time_in_csv, wait_for
+from ev_test_support import child_pid, csv_rows, kill_if_running, proc_cmdline_env, sim_time_in_csv, wait_for
 
 VENV = Path(sys.executable).parent.parent
 EV = str(VENV / 'bin' / 'ev')
@@ -75,9 +75,7 @@ def motor_killed(tmp_path_factory, domains):
         again = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         summary, err = finish(p)
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        kill_if_running(p)
         if again is not None:
             again.send_signal(signal.SIGINT)
             try:
@@ -190,9 +188,7 @@ def test_realtime_graph_keeps_up_after_a_motor_is_killed(tmp_path, domains):
         os.kill(child_pid(p.pid, 'motor_rl'), signal.SIGKILL)
         s, err = finish(p)
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        kill_if_running(p)
     assert s['steps'] == 1000 and s['complete'] is True, err[-2000:]
     rl = [f for f in s['faults'] if f['component'] == 'rl']
     assert [f['fault'] for f in rl].count('failed') == 1, rl
@@ -239,9 +235,7 @@ def test_sigkilled_accountant_loses_at_most_a_second_and_resumes(tmp_path, domai
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        kill_if_running(p)
     print(f'\naccountant killed at sim {t_kill:.2f} s; its checkpoint reached {t_ckpt:.2f} s; CSV rows {len(rows)}')
     # the incremental record lost at most the last sim second; t_kill is the newest status the
     # test saw, which the accountant may not have processed yet (allow 0.5 s of lag behind it)
@@ -297,9 +291,7 @@ def test_a_signal_to_ev_run_stops_everything_within_5_s_and_keeps_the_results(tm
         p.wait(timeout=10)
         took = time.monotonic() - t0
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        kill_if_running(p)
     err = p.stderr.read()
     assert took < 5.0 and p.returncode == 130, (took, p.returncode, err[-1500:])
     children = [d for d in os.listdir('/proc') if d.isdigit() and _ppid(d) == p.pid]

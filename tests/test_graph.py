@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ev_test_support import wait_for
+from ev_test_support import kill_if_running, wait_for
 
 VENV = Path(sys.executable).parent.parent
 EV = str(VENV / 'bin' / 'ev')
@@ -117,10 +117,7 @@ def full(tmp_path_factory, domains):
         refs = {'sim': simulate('elrs'), 'offline_elrs': offline('elrs'), 'offline_ass': offline('ass')}
         out = {'elrs': finish(elrs), 'ass': finish(ass), **refs}
     finally:
-        for p in (elrs, ass):
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        kill_if_running(elrs, ass)
     with open(tmp / 'elrs.json') as f:
         out['elrs_file'] = json.load(f)
     out['ts'] = read_csv(tmp / 'elrs.csv')
@@ -254,10 +251,7 @@ def test_two_namespaced_graphs_in_one_domain_do_not_cross_talk(domains):
         solo = {'elrs': simulate('elrs', NS_STEPS), 'ass': simulate('ass', NS_STEPS)}
         ra, rb = finish(a, 300), finish(b, 300)
     finally:
-        for p in (a, b):
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        kill_if_running(a, b)
     assert (ra['strategy'], rb['strategy']) == ('elrs', 'ass')
     assert ra['steps'] == rb['steps'] == NS_STEPS
     assert_same(ra, solo['elrs'])
@@ -295,9 +289,7 @@ def _check_node(cmd, env, domain_id, wheel):
         print(f'\n{os.path.basename(cmd[0])}: exit code {code} {took:.2f} s after SIGINT')
         assert code == 0, p.stdout.read()
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        kill_if_running(p)
 
 
 def test_colcon_installed_motor_sim_runs_like_ros2_run(colcon_install, domains):

@@ -113,13 +113,10 @@ def bag_report(path, battery: str = 'battery', vehicle: str = 'vehicle', front: 
                     labels = {k: kv[k] for k in ('cycle', 'strategy', 'front', 'rear') if k in kv}
                     complete = kv.get('complete', 'True') == 'True'
     last_state_ns = max(motors, default=-1)
-
-    def usable(ns):
-        avail = [vcu[ns][f'{w}_available'] > 0.5 for w in C.WHEELS]
-        reported = motors.get(ns, {})
-        # a missing state the accountant counted as failed: later steps have states
-        return all(w in reported for w, a in zip(C.WHEELS, avail) if a) or ns < last_state_ns
-    steps = sorted(ns for ns in vcu if usable(ns))
+    avail = {ns: [v[f'{w}_available'] > 0.5 for w in C.WHEELS] for ns, v in vcu.items()}
+    # a state missing before the last recorded one: the accountant counted that drive failed
+    steps = sorted(ns for ns in vcu if ns < last_state_ns
+                   or all(w in motors.get(ns, {}) for w, a in zip(C.WHEELS, avail[ns]) if a))
     if not steps:
         raise BagError(f'{p}: no complete step (the VCU status and the motor states of one stamp)')
     drives = Drivetrain.four_wheel(load_motor(front or labels.get('front', 'pmsm1')),
@@ -140,9 +137,8 @@ def bag_report(path, battery: str = 'battery', vehicle: str = 'vehicle', front: 
             if cur is not None:
                 close_loop(ns / 1e9)
             cur, start = li, {'time_s': ns / 1e9, 'energy_j': dict(acc.energy_j), 'steps': acc.steps}
-        avail = [v[f'{w}_available'] > 0.5 for w in C.WHEELS]
-        acc.add(CL.step_motor_states(drives, C.WHEELS, avail, motors.get(ns, {}), v['speed_mps'] / veh.wheel_radius_m),
-                v, v['step_s'])
+        acc.add(CL.step_motor_states(drives, C.WHEELS, avail[ns], motors.get(ns, {}),
+                                     v['speed_mps'] / veh.wheel_radius_m), v, v['step_s'])
         end_ns = ns + int(round(v['step_s'] * 1e9))
     close_loop(end_ns / 1e9)
     out = acc.summary(**labels)

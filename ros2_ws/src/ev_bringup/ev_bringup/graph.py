@@ -145,7 +145,7 @@ def realtime_motor_timeout_s(dt_s: float, factor: float) -> float:
     """The plant's motor_timeout_s in realtime --processes mode: 5 step periods of wall time, within
     [0.5, 5] s. The VCU marks a silent motor failed after motor_stale_steps (3) timeouts; with the
     lockstep default of 5 s a killed motor held a 10 Hz graph at 5x real time for 15 s, 750 steps
-    behind the player (1000 stop it)."""
+    behind the player."""
     return min(5.0, max(0.5, 5.0 * dt_s / factor))
 
 

@@ -176,7 +176,10 @@ class Dashboard:
         def row(name, torque, speed, c, loss, eff):
             return (f'{name:<5}{torque:9.2f}{speed:>9} | {c[0]:10.1f}{c[1]:10.1f}{c[2]:10.1f} | '
                     f'{c[3]:10.1f}{c[4]:10.1f}{c[5]:10.1f} | {loss:7.1f} {eff:>7}')
-        vcu = self._labelled('vcu', C.VCU_FIELDS) or {}
+        v = self._labelled('vcu', C.VCU_FIELDS)
+        vcu = v or {}
+        step = vcu.get('step_s', 0.0)
+        stale_s = max(STALE_SIM_S, 2.0 * step) if math.isfinite(step) else STALE_SIM_S   # long steps lag more
         for w in self.wheels:
             m = self._labelled(f'motor_{w}', C.MOTOR_FIELDS)
             failed = vcu.get(f'{w}_available', 1.0) < 0.5      # the VCU has taken it out of the split
@@ -191,7 +194,7 @@ class Dashboard:
             tot['n'] += 1
             flag = '  UNAVAILABLE' if m.get('available', 1.0) < 0.5 else ('  UNAVAILABLE (VCU)' if failed else '')
             flag += '  V-LIMIT' if m.get('voltage_limit_exceeded', 0.0) >= 0.5 else ''
-            flag += self._stale(f'motor_{w}', t)
+            flag += self._stale(f'motor_{w}', t, stale_s)
             out.append(row(w, m['torque_nm'], f'{m["speed_radps"]:.2f}', c, loss, _pct(m['efficiency'])) + flag)
         if tot['n']:
             out.append(row('all', tot['torque'], '', tot['comp'], tot['loss'], ''))
@@ -204,15 +207,14 @@ class Dashboard:
             power = b.voltage * -b.current
             state = 'discharging' if power > 0 else ('charging: regeneration' if power < 0 else 'idle')
             out.append(f'battery  voltage {b.voltage:7.2f} V   current {b.current:8.2f} A   power {power / 1e3:8.3f} kW '
-                       f'({state})   SOC {b.percentage:.5f}' + self._stale('battery', t))
+                       f'({state})   SOC {b.percentage:.5f}' + self._stale('battery', t, stale_s))
         # split and tracking
-        v = self._labelled('vcu', C.VCU_FIELDS)
         if v is None:
             out.append('split    no data yet')
         else:
             out.append(f'split    beta {v["beta"]:6.3f}   wheel torque {v["wheel_torque_nm"]:8.2f} N m   '
                        f'motor demand {v["motor_demand_nm"]:8.2f} N m   friction brake {v["friction_brake_nm"]:7.2f} N m'
-                       + self._stale('vcu', t))
+                       + self._stale('vcu', t, stale_s))
             out.append(f'tracking speed {v["speed_mps"]:7.3f} m/s   reference {v["speed_reference_mps"]:7.3f} m/s   '
                        f'error {v["tracking_error_mps"]:+.4f} m/s')
         out.append('')
@@ -221,18 +223,15 @@ class Dashboard:
         out.extend(self._diag_lines())
         return [ln.rstrip() for ln in out]
 
-    def _stale(self, key: str, sim_now) -> str:
+    def _stale(self, key: str, sim_now, limit_s: float) -> str:
         """'  STALE (last at X s)' when the newest message of a step topic is more than
-        STALE_SIM_S behind sim time (a silent or failed node while the rest goes on)."""
+        ``limit_s`` behind sim time (a silent or failed node while the rest goes on)."""
         header = getattr(self.latest.get(key), 'header', None)
         if sim_now is None or header is None:
             return ''
         from ..introspect import stamp_s
         last = stamp_s(header.stamp)
-        v = self._labelled('vcu', self.C.VCU_FIELDS) or {}
-        step = v.get('step_s', 0.0)
-        limit = max(STALE_SIM_S, 2.0 * step) if math.isfinite(step) else STALE_SIM_S   # long steps lag more
-        return f'  STALE (last at {last:.2f} s)' if sim_now - last > limit else ''
+        return f'  STALE (last at {last:.2f} s)' if sim_now - last > limit_s else ''
 
     def _energy_lines(self) -> list[str]:
         arr = self.latest.get('summary')
