@@ -54,13 +54,14 @@ def rl_failed_in_csv(path) -> bool:
 
 @pytest.fixture(scope='module')
 def motor_killed(tmp_path_factory, domains):
-    """rl's process SIGKILLed at 120 s of a 5000-step --processes run; once the VCU has marked it
+    """rl's process SIGKILLed at 120 s of a 10000-step --processes run; once the VCU has marked it
     failed, the same node is started again by hand (as `ros2 run ev_motor_sim motor_sim --ros-args
     -r __node:=motor_rl -p wheel:=rl ...` would): the VCU takes it into the split again."""
     tmp = tmp_path_factory.mktemp('motor_fail')
     # (long enough after the restart: the running nodes discover the new process's endpoints
-    # within about 3 s of wall time, 75 s of sim time at 25x)
-    steps, kill_after_s = 5000, 120.0
+    # within about 3 s of wall time, 75 s of sim time at 25x, but in about 1 restart in 10 not
+    # within 14 s; 10000 steps leave some 35 s, beyond the 20 s DDS lease of the killed process)
+    steps, kill_after_s = 10000, 120.0
     p = ev_run(domains.set(domains.next_id()), '--processes', '--max-steps', str(steps),
                '--timeseries-csv', str(tmp / 'ts.csv'), '-p', 'vehicle_sim:motor_timeout_s:=0.3')
     again = None
