@@ -38,14 +38,6 @@ def child_pid(parent: int, node: str) -> int:
     raise LookupError(f'no child {node} of {parent}')
 
 
-def proc_cmdline_env(pid: int) -> tuple[list[str], dict]:
-    with open(f'/proc/{pid}/cmdline', 'rb') as f:
-        cmd = [a.decode() for a in f.read().split(b'\0') if a]
-    with open(f'/proc/{pid}/environ', 'rb') as f:
-        env = dict(kv.decode().split('=', 1) for kv in f.read().split(b'\0') if b'=' in kv)
-    return cmd, env
-
-
 def csv_rows(path):
     try:
         with open(path, newline='') as f:
